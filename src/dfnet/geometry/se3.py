@@ -1,0 +1,43 @@
+"""Exponential maps for small pose updates (test-time refinement optimises a twist)."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def _skew(w: Tensor) -> Tensor:
+    zero = torch.zeros_like(w[..., 0])
+    x, y, z = w.unbind(-1)
+    return torch.stack(
+        [torch.stack([zero, -z, y], -1), torch.stack([z, zero, -x], -1), torch.stack([-y, x, zero], -1)], -2
+    )
+
+
+def so3_exp(omega: Tensor) -> Tensor:
+    """Rotation matrix from an axis-angle vector (radians), Rodrigues' formula, smooth at 0. (..., 3) -> (..., 3, 3)."""
+    theta2 = (omega * omega).sum(-1, keepdim=True)[..., None]
+    theta = theta2.clamp(min=1e-12).sqrt()
+    small = theta2 < 1e-8
+    a = torch.where(small, 1 - theta2 / 6, torch.sin(theta) / theta)
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / theta2.clamp(min=1e-12))
+    k = _skew(omega)
+    eye = torch.eye(3, dtype=omega.dtype, device=omega.device).expand_as(k)
+    return eye + a * k + b * (k @ k)
+
+
+def se3_exp(xi: Tensor) -> Tensor:
+    """Rigid transform from a twist ``(omega, v)`` (rotation first, radians then metres). (..., 6) -> (..., 3, 4).
+
+    The translation uses the left Jacobian so the map is the true SE(3) exponential.
+    """
+    omega, v = xi[..., :3], xi[..., 3:]
+    theta2 = (omega * omega).sum(-1, keepdim=True)[..., None]
+    theta = theta2.clamp(min=1e-12).sqrt()
+    small = theta2 < 1e-8
+    b = torch.where(small, 0.5 - theta2 / 24, (1 - torch.cos(theta)) / theta2.clamp(min=1e-12))
+    c = torch.where(small, 1 / 6 - theta2 / 120, (theta - torch.sin(theta)) / (theta2 * theta).clamp(min=1e-12))
+    k = _skew(omega)
+    eye = torch.eye(3, dtype=xi.dtype, device=xi.device).expand_as(k)
+    jac = eye + b * k + c * (k @ k)
+    return torch.cat([so3_exp(omega), (jac @ v.unsqueeze(-1))], dim=-1)

@@ -1,0 +1,1 @@
+"""Training stages (NeRF-H, DFNet, DFNet_dm), their losses and checkpointing."""
