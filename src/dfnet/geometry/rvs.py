@@ -7,7 +7,10 @@ from torch import Tensor
 
 
 def rotation_about_world_axes(angles_deg: Tensor) -> Tensor:
-    """``R_z(c) @ R_y(b) @ R_x(a)`` for angles (a, b, c) in degrees: x first, then y, then z. (..., 3) -> (..., 3, 3)."""
+    """``R_z(c) @ R_y(b) @ R_x(a)`` for angles (a, b, c) in degrees: x first, then y, then z.
+
+    Shape: (..., 3) -> (..., 3, 3).
+    """
     a, b, c = torch.deg2rad(angles_deg).unbind(-1)
     zero, one = torch.zeros_like(a), torch.ones_like(a)
 

@@ -28,7 +28,7 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
 
     ``format_version`` and the torch version are added so the file describes itself.
     """
-    payload = {"format_version": FORMAT_VERSION, "torch_version": torch.__version__, **payload}
+    payload = {"format_version": FORMAT_VERSION, "torch_version": str(torch.__version__), **payload}
     buf = io.BytesIO()
     torch.save(payload, buf)
     atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,36 @@
+"""Write one benchmark's markdown section into docs/benchmarks.md (between its markers) and its JSON."""
+
+from __future__ import annotations
+
+import json
+import platform
+import re
+from pathlib import Path
+
+import torch
+
+from dfnet.atomic import atomic_write_json, atomic_write_text
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def machine() -> str:
+    if torch.cuda.is_available():
+        return torch.cuda.get_device_name(0)
+    return f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} CPU threads"
+
+
+def write_section(name: str, markdown: str, results: dict, docs: Path = ROOT / "docs" / "benchmarks.md") -> None:
+    atomic_write_json(ROOT / "docs" / f"bench-{name}.json", results)
+    text = docs.read_text() if docs.exists() else "# Benchmarks\n"
+    start, end = f"<!-- section:{name} -->", f"<!-- /section:{name} -->"
+    block = f"{start}\n{markdown.strip()}\n{end}"
+    if start in text:
+        text = re.sub(re.escape(start) + r".*?" + re.escape(end), lambda _: block, text, flags=re.S)
+    else:
+        text = text.rstrip() + "\n\n" + block + "\n"
+    atomic_write_text(docs, text)
+
+
+def dump(obj) -> str:
+    return json.dumps(obj, indent=2)
