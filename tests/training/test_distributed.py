@@ -1,0 +1,62 @@
+"""2-process (gloo, CPU) training equals 1-process training at the same global batch."""
+
+import os
+import socket
+
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+from torch import nn
+
+from dfnet.training.distributed import DistContext, all_gather_cat, sync_batchnorm, wrap_model
+
+GLOBAL_BATCH = 8
+
+
+def _model():
+    torch.manual_seed(0)
+    return nn.Sequential(nn.Conv2d(3, 4, 3, padding=1), nn.BatchNorm2d(4), nn.ReLU(), nn.AdaptiveAvgPool2d(1),
+                         nn.Flatten(), nn.Linear(4, 2))
+
+
+def _train(ctx: DistContext, steps=3):
+    model = wrap_model(sync_batchnorm(_model(), ctx), ctx)
+    opt = torch.optim.SGD(model.parameters(), lr=0.1)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(steps):
+        x = torch.randn(GLOBAL_BATCH, 3, 6, 6, generator=g)[ctx.shard(GLOBAL_BATCH)]
+        y = torch.randn(GLOBAL_BATCH, 2, generator=g)[ctx.shard(GLOBAL_BATCH)]
+        out = model(x)
+        pose_loss = ((out - y) ** 2).mean()  # a per-sample mean: DDP's averaging makes it global
+        full = all_gather_cat(out, ctx)  # a batch-coupled term, computed identically on every rank
+        coupled = (full - full.roll(1, 0)).pow(2).mean()
+        (pose_loss + coupled).backward()
+        opt.step()
+        opt.zero_grad()
+    net = model.module if ctx.enabled else model
+    return {k: v.detach().clone() for k, v in net.state_dict().items()}
+
+
+def _worker(rank, port, out_path):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    dist.init_process_group("gloo", rank=rank, world_size=2)
+    state = _train(DistContext(rank=rank, world_size=2))
+    if rank == 0:
+        torch.save(state, out_path)
+    dist.destroy_process_group()
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_match_one(tmp_path):
+    torch.set_num_threads(1)
+    single = _train(DistContext())
+    out = tmp_path / "ddp.pt"
+    mp.spawn(_worker, args=(_free_port(), str(out)), nprocs=2, join=True)
+    double = torch.load(out, weights_only=True)
+    for k in single:
+        assert torch.allclose(single[k].float(), double[k].float(), atol=1e-5), k
