@@ -1,0 +1,127 @@
+"""``load_scene``: detect a dataset's on-disk format, parse it, attach the frame normalisation."""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from dfnet.data.auto_normalization import auto_normalization, depths_of_points
+from dfnet.data.dfnet_setup import load_dfnet_setup
+from dfnet.data.normalization import Normalization
+from dfnet.data.scene import Scene
+from dfnet.errors import DataError
+
+log = logging.getLogger(__name__)
+
+FORMATS: dict[str, str] = {
+    "dsacstar": "dfnet.data.formats.cambridge_dsac",
+    "cambridge": "dfnet.data.formats.cambridge",
+    "nerfstudio": "dfnet.data.formats.nerfstudio",
+    "colmap": "dfnet.data.formats.colmap",
+    "llff": "dfnet.data.formats.llff",
+    "7scenes": "dfnet.data.formats.sevenscenes",
+}
+"""Format name -> parser module, in auto-detection order (first whose ``detect`` says yes wins)."""
+
+
+def _module(name: str) -> ModuleType | None:
+    try:
+        return importlib.import_module(FORMATS[name])
+    except ModuleNotFoundError as e:
+        if e.name == FORMATS[name]:
+            return None
+        raise
+
+
+def detect_format(root: Path) -> str:
+    """The format name of the dataset at ``root``; a DataError lists what was looked for."""
+    root = Path(root)
+    if not root.exists():
+        raise DataError(root, "dataset folder not found")
+    if root.is_file():
+        raise DataError(root, "expected a dataset folder, found a file")
+    looked = []
+    for name in FORMATS:
+        mod = _module(name)
+        if mod is None:
+            continue
+        if mod.detect(root):
+            return name
+        looked.append(mod.looked_for())
+    raise DataError(root, "unrecognised dataset layout; looked for: " + "; ".join(looked))
+
+
+def load_scene(
+    path: str | Path,
+    *,
+    format: str | None = None,
+    dfnet_setup: str | Path | None = None,
+    normalization: Normalization | None = None,
+    skip_missing: bool = False,
+    intrinsics: tuple[float, float, float, float] | None = None,
+    trainskip: int = 1,
+    testskip: int = 1,
+) -> Scene:
+    """Read a dataset in any supported format into a :class:`Scene`.
+
+    ``format`` forces a parser (see :data:`FORMATS`); ``dfnet_setup`` is a folder with DFNet's
+    ``pose_avg_stats.txt`` + ``world_setup.json``; ``normalization`` (e.g. a run's saved one) wins over
+    both it and the automatic one (:mod:`dfnet.data.auto_normalization`). ``intrinsics`` overrides
+    (fx, fy, cx, cy) in pixels of the full-size images. ``trainskip``/``testskip`` subsample splits
+    where the format has sequences. ``skip_missing`` drops frames whose image is missing (with a
+    warning) instead of failing.
+    """
+    root = Path(path)
+    if trainskip < 1 or testskip < 1:
+        raise ValueError("trainskip and testskip must be >= 1")
+    if intrinsics is not None:
+        intrinsics = tuple(float(v) for v in intrinsics)
+        if len(intrinsics) != 4 or min(intrinsics[:2]) <= 0:
+            raise ValueError(f"intrinsics must be (fx, fy, cx, cy) with positive focals, got {intrinsics}")
+    name = format or detect_format(root)
+    if name not in FORMATS:
+        raise DataError(root, f"unknown format {name!r}; expected one of {sorted(FORMATS)}")
+    mod = _module(name)
+    if mod is None:
+        raise DataError(root, f"format {name!r} is not available in this build")
+    if not root.is_dir():
+        raise DataError(root, "dataset folder not found")
+    scene = mod.parse(root, intrinsics=intrinsics, trainskip=trainskip, testskip=testskip, skip_missing=skip_missing)
+    if len(scene) == 0:
+        raise DataError(root, f"no frames found ({name} layout)")
+    if normalization is not None:
+        norm = normalization
+    elif dfnet_setup is not None:
+        norm = load_dfnet_setup(dfnet_setup)
+    else:
+        train = scene.splits.get("train", scene.splits["all"])
+        if len(train) == 0:
+            train = scene.splits["all"]
+        depths = None
+        if hasattr(mod, "depth_samples"):
+            depths = mod.depth_samples(scene, train)
+        if depths is None and scene.points is not None and len(scene.points):
+            depths = depths_of_points(scene.world_from_cam[train], scene.points)
+        norm = auto_normalization(scene.world_from_cam[train], depths)
+    log.debug("%s: %s scene, %d frames, splits %s, normalization %s", root, name, len(scene),
+              {k: len(v) for k, v in scene.splits.items()}, norm.source)
+    return scene.with_normalization(norm)
+
+
+def split_sizes(scene: Scene) -> dict[str, int]:
+    return {k: int(len(v)) for k, v in scene.splits.items()}
+
+
+def nearest_distances(a_centres: np.ndarray, b_centres: np.ndarray) -> np.ndarray:
+    """For each centre in ``a`` (N, 3), the distance to its nearest centre in ``b`` (M, 3)."""
+    a = np.asarray(a_centres, dtype=np.float64)
+    b = np.asarray(b_centres, dtype=np.float64)
+    out = np.empty(len(a))
+    for i in range(0, len(a), 1024):
+        d = np.linalg.norm(a[i : i + 1024, None, :] - b[None, :, :], axis=-1)
+        out[i : i + 1024] = d.min(1)
+    return out
