@@ -1,0 +1,122 @@
+"""Per-image test-time pose refinement by direct matching (the paper's "pose refiner" use of L_dm).
+
+Each query's pose is ``P = P0 @ exp(xi)`` with ``P0`` the SVD-projected prediction and ``xi = (omega, v)``
+a camera-frame twist (``dfnet.geometry.se3_exp``: rotation in radians about the camera centre, then
+translation in metres along the camera axes). ``xi`` starts at 0 and is optimised with Adam, with
+separate learning rates for the rotation and the translation part, on the same matching loss as
+DFNet_dm. Every image has its own twist, so a batch is refined independently (the loss is summed).
+
+The pose with the lowest loss seen (including the start) is returned, so refinement never makes the
+unsupervised loss worse; the loss is the confidence signal ``dfnet localize`` prints.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from dfnet.geometry import compose, project_to_so3, se3_exp
+from dfnet.training.matching import MatchingConfig, extract_features, matching_loss, render_for_matching
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Test-time refinement settings."""
+
+    lr_rot: float = 0.01
+    """Adam learning rate of the rotation part of the twist (radians); NeFeS used 0.01."""
+    lr_trans: float = 0.01
+    """Adam learning rate of the translation part (APR-frame metres); NeFeS used 0.1 (chosen here by measurement)."""
+    matching: MatchingConfig = field(default_factory=MatchingConfig)
+    """What the loss compares (the same as DFNet_dm's fine-tuning)."""
+    keep_best: bool = True
+    """Return the lowest-loss pose seen rather than the last one."""
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """Refined poses and their final matching loss."""
+
+    world_from_cam_apr: Tensor
+    """(B, 3, 4) refined camera-to-world poses, APR frame, rotations orthonormal."""
+    loss: Tensor
+    """(B,) matching loss at the returned poses (lower is a better match)."""
+    initial_loss: Tensor
+    """(B,) matching loss at the (SVD-projected) starting poses."""
+
+
+def orthonormal_pose(world_from_cam: Tensor) -> Tensor:
+    """The pose with its rotation projected onto SO(3). (B, 3, 4) -> (B, 3, 4)."""
+    return torch.cat([project_to_so3(world_from_cam[..., :3]), world_from_cam[..., 3:]], dim=-1)
+
+
+def _set_grad(p: Tensor, g: Tensor | None) -> None:
+    p.grad = torch.zeros_like(p) if g is None else g
+
+
+def refine_poses(
+    model: Callable[..., object] | None,
+    renderer,
+    images: Tensor,
+    init_world_from_cam_apr: Tensor,
+    intrinsics: Tensor,
+    hist: Tensor,
+    steps: int,
+    config: RefineConfig = RefineConfig(),
+) -> RefineResult:
+    """Optimise each image's pose for ``steps`` Adam steps on the matching loss.
+
+    ``model`` is the frozen feature extractor (a DFNet; put in eval mode here and restored after;
+    unused for photometric matching), ``renderer`` has ``.render(world_from_cam_apr, intrinsics, hw,
+    hist)``. ``steps = 0`` only evaluates the loss at the starting poses. Neither the model's nor the
+    renderer's parameters receive gradients.
+
+    Shape: images (B, 3, H, W) in [0, 1]; init_world_from_cam_apr (B, 3, 4); intrinsics (B, 4) for
+    (H, W); hist (B, K) -> RefineResult.
+    """
+    mc = config.matching
+    hw = tuple(images.shape[-2:])
+    base = orthonormal_pose(init_world_from_cam_apr.detach().to(images.dtype))
+    was_training = getattr(model, "training", False)
+    if model is not None and hasattr(model, "eval"):
+        model.eval()
+    try:
+        real_feats = None
+        if mc.matching == "feature":
+            with torch.no_grad():
+                real_feats = extract_features(model, images, mc.levels)
+        b = images.shape[0]
+        rot = torch.zeros(b, 3, dtype=images.dtype, device=images.device, requires_grad=True)
+        trans = torch.zeros(b, 3, dtype=images.dtype, device=images.device, requires_grad=True)
+        opt = torch.optim.Adam([{"params": [rot], "lr": config.lr_rot}, {"params": [trans], "lr": config.lr_trans}])
+        best_loss = torch.full((b,), float("inf"), dtype=images.dtype, device=images.device)
+        best_pose = base.clone()
+        initial = None
+        for step in range(steps + 1):
+            pose = compose(base, se3_exp(torch.cat([rot, trans], dim=-1)))
+            with torch.set_grad_enabled(step < steps):
+                rendered = render_for_matching(renderer.render, pose, intrinsics, hw, hist, mc.render_scale)
+                loss = matching_loss(model, images, rendered, mc, real_features=real_feats)
+            loss_d = loss.detach()
+            if initial is None:
+                initial = loss_d.clone()
+            better = loss_d < best_loss if config.keep_best else torch.ones_like(loss_d, dtype=torch.bool)
+            best_loss = torch.where(better, loss_d, best_loss)
+            best_pose = torch.where(better[:, None, None], pose.detach(), best_pose)
+            if step == steps:
+                break
+            g_rot, g_trans = torch.autograd.grad(loss.sum(), [rot, trans], allow_unused=True)
+            _set_grad(rot, g_rot)
+            _set_grad(trans, g_trans)
+            opt.step()
+        log.debug("refined %d poses over %d steps: loss %.4f -> %.4f", b, steps, initial.mean(), best_loss.mean())
+    finally:
+        if model is not None and hasattr(model, "train") and was_training:
+            model.train()
+    return RefineResult(world_from_cam_apr=best_pose, loss=best_loss, initial_loss=initial)
