@@ -1,0 +1,1 @@
+"""Models with parameters: NeRF-H fields (``nerfh``) and DFNet (``dfnet``)."""
