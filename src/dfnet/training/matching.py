@@ -109,7 +109,11 @@ def render_for_matching(
 
 
 def extract_features(model: Callable[..., object], images: Tensor, levels: Sequence[int]) -> list[Tensor]:
-    """Feature maps of the requested levels from a DFNet-like model: ``model(images, levels).features``."""
+    """Feature maps of the requested levels from a DFNet-like model (its ``extract_features`` when it has
+    one, which stops the trunk after the deepest level, else ``model(images, levels).features``)."""
+    fn = getattr(model, "extract_features", None)
+    if callable(fn):
+        return list(fn(images, tuple(levels)))
     return list(model(images, tuple(levels)).features)
 
 

@@ -1,0 +1,358 @@
+"""DFNet_dm: semi-supervised fine-tuning of the pose regressor F by direct feature matching (paper 3.1).
+
+For each unlabeled image ``I``: predict ``P = F(I)`` (rotation projected onto SO(3) by SVD), render NeRF-H
+at ``P`` in the APR frame with ``I``'s own histogram at 1/4 of the input size per side, upsample
+bicubically, and minimise L_dm between the features ``G(I)`` and ``G(render)``. Only F trains (Adam 1e-5,
+batch 1 as the paper; BatchNorm frozen: its affine weights do not train and its modules stay in eval
+mode); NeRF-H and G (a frozen copy of the DFNet run's model) stay fixed. Gradients reach F through G,
+the renderer and the SVD.
+
+Protocols (recorded in config.json and every output):
+
+- ``paper``: the unlabeled images are every 5th (7-Scenes) / 2nd (Cambridge) frame of the test split,
+  as in the paper and the official code (transductive).
+- ``clean``: the unlabeled images come from sequences that are not evaluated: the scene's ``unlabeled``
+  split (the synthetic scene's third sequence) or the split named in ``DATA:SPLIT``.
+
+Checkpoint selection never looks at labels: every ``holdout_every``-th unlabeled frame is held out and
+``model.pt`` is the model with the lowest mean matching loss on those frames (the DFNet run's own model
+counts as step 0, so selection can only keep or improve the unsupervised criterion).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+
+from dfnet.data.frames import Frames
+from dfnet.data.normalization import Normalization
+from dfnet.device import pick_device
+from dfnet.errors import ConfigError, TrainingDiverged
+from dfnet.geometry import matrix_from_pose12
+from dfnet.training.checkpoint import load_checkpoint, save_checkpoint
+from dfnet.training.matching import CosineForm, MatchingConfig, MatchingKind, matching_loss, render_for_matching
+from dfnet.training.refine import orthonormal_pose
+from dfnet.training.runstate import Every, StopRequest, read_run_config, write_run_config
+from dfnet.training.unlabeled import UnlabeledSet, resolve_unlabeled
+
+log = logging.getLogger(__name__)
+
+Protocol = Literal["clean", "paper"]
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """DFNet_dm fine-tuning options."""
+
+    matching: MatchingKind = "feature"
+    """'feature' (L_dm, DFNet_dm) or 'photometric' (RGB error, the Direct-PN+U baseline)."""
+    cosine: CosineForm = "per_channel"
+    """Cosine form of L_dm: 'per_channel' (official code) or 'per_pixel' (the paper's formula)."""
+    levels: tuple[int, ...] = (0,)
+    """Feature levels matched (0 finest; paper table 6(a): the finest alone is best)."""
+    render_scale: float = 0.25
+    """Render size as a fraction of the input size per side (paper: 1/4), upsampled bicubically."""
+    protocol: Protocol = "clean"
+    """Where the unlabeled images come from (see the module docstring)."""
+    paper_skip: int | None = None
+    """Subsampling of the test split under 'paper' (None: 5, or 2 for Cambridge)."""
+    lr: float = 1e-5
+    """Adam learning rate of F (paper: 1e-5)."""
+    batch_size: int = 1
+    """Unlabeled images per step (paper: 1)."""
+    epochs: int | None = None
+    """Stop after this many passes over the unlabeled training frames (None: no epoch limit)."""
+    minutes: float | None = None
+    """Stop after this much training time, counted across resumes (None: no time limit)."""
+    holdout_every: int = 4
+    """Every k-th unlabeled frame is held out for checkpoint selection (never trained on)."""
+    max_holdout: int = 12
+    """At most this many held-out frames (evenly spaced) are scored at each selection."""
+    select_every: int = 0
+    """Score the held-out frames every this many steps (0: at the end of every epoch)."""
+    patience: int | None = None
+    """Stop after this many selections without improvement (None: never; the paper used 200 epochs)."""
+    checkpoint_seconds: float = 60.0
+    """Write checkpoint.pt (for --resume) at most this often, and at the end."""
+    seed: int = 0
+    """Seed of the frame order."""
+
+
+PRESETS: dict[str, FinetuneConfig] = {
+    "paper": FinetuneConfig(epochs=2001, patience=200, holdout_every=10, max_holdout=64),
+    "cpu": FinetuneConfig(minutes=1.5),
+    "quick": FinetuneConfig(minutes=0.25, max_holdout=4),
+}
+"""Named settings: 'paper' (the official schedule), 'cpu' (the synthetic-scene demo), 'quick' (tests)."""
+
+
+def matching_config(config: FinetuneConfig) -> MatchingConfig:
+    """The matching part of a fine-tuning config (shared with test-time refinement)."""
+    return MatchingConfig(matching=config.matching, cosine=config.cosine, levels=tuple(config.levels),
+                          render_scale=config.render_scale)
+
+
+def freeze_batchnorm(model: nn.Module) -> list[nn.Module]:
+    """Freeze every BatchNorm of ``model``: affine weights stop training, modules go to eval mode.
+
+    Call again after any ``model.train()`` (it resets the modules' mode). Returns the BN modules.
+    """
+    bns = [m for m in model.modules() if isinstance(m, nn.modules.batchnorm._BatchNorm)]
+    for m in bns:
+        m.eval()
+        for p in m.parameters(recurse=False):
+            p.requires_grad_(False)
+    return bns
+
+
+def freeze(obj) -> None:
+    """No gradients and eval mode for a module, or for every module attribute of a wrapper object."""
+    modules = [obj] if isinstance(obj, nn.Module) else [v for v in vars(obj).values() if isinstance(v, nn.Module)]
+    for m in modules:
+        m.eval()
+        m.requires_grad_(False)
+
+
+def predicted_pose(model, images: Tensor) -> Tensor:
+    """F's pose with the rotation projected onto SO(3). (B, 3, H, W) -> (B, 3, 4), APR frame."""
+    pred = model.predict_pose(images) if hasattr(model, "predict_pose") else model(images, ()).pose
+    return orthonormal_pose(matrix_from_pose12(pred))
+
+
+def batch_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig) -> Tensor:
+    """Per-image matching loss of F's predictions on frames ``idx``. -> (b,)."""
+    images = frames.images[idx]
+    pose = predicted_pose(model, images)
+    rendered = render_for_matching(renderer.render, pose, frames.intrinsics[idx], frames.hw,
+                                   frames.histograms[idx], mc.render_scale)
+    return matching_loss(extractor, images, rendered, mc)
+
+
+def finetune_step(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
+                  opt: torch.optim.Optimizer, params: list[Tensor]) -> float | None:
+    """One Adam step of F on the mean matching loss of frames ``idx``; None (no step) when non-finite.
+
+    Gradients are taken for ``params`` only, so neither the renderer nor the extractor accumulates any.
+    """
+    loss = batch_loss(model, extractor, renderer, frames, idx, mc).mean()
+    grads = torch.autograd.grad(loss, params, allow_unused=True)
+    if not torch.isfinite(loss) or any(g is not None and not torch.isfinite(g).all() for g in grads):
+        return None
+    for p, g in zip(params, grads, strict=True):
+        p.grad = g
+    opt.step()
+    return float(loss.detach())
+
+
+@torch.no_grad()
+def holdout_loss(model, extractor, renderer, frames: Frames, mc: MatchingConfig, batch: int = 4) -> float:
+    """Mean matching loss of F's predictions over ``frames`` (the selection criterion; no labels)."""
+    losses = []
+    for start in range(0, len(frames), batch):
+        idx = torch.arange(start, min(start + batch, len(frames)), device=frames.images.device)
+        losses.append(batch_loss(model, extractor, renderer, frames, idx, mc))
+    return float(torch.cat(losses).mean())
+
+
+def dfnet_input_hw(run: Path, cfg: dict) -> tuple[int, int]:
+    """(H, W) of the images a DFNet (or DFNet_dm) run was trained on, from its config.json."""
+    for d in (cfg, cfg.get("config", {})):
+        for key in ("input_hw", "image_hw", "size_hw", "hw"):
+            if isinstance(d.get(key), list | tuple) and len(d[key]) == 2:
+                return int(d[key][0]), int(d[key][1])
+    raise ConfigError(f"{run}/config.json: no input image size (expected 'input_hw': [H, W])")
+
+
+def _budget_done(config: FinetuneConfig, epoch: int, elapsed: float) -> bool:
+    if config.epochs is not None and epoch >= config.epochs:
+        return True
+    return config.minutes is not None and elapsed >= config.minutes * 60.0
+
+
+def _check_resume(saved: dict, config: FinetuneConfig, out: Path) -> None:
+    fixed = ("matching", "cosine", "levels", "render_scale", "protocol", "paper_skip", "lr", "batch_size",
+             "holdout_every", "max_holdout", "seed")
+    now = asdict(config)
+    diff = [k for k in fixed if k in saved and json_norm(saved[k]) != json_norm(now[k])]
+    if diff:
+        raise ConfigError(f"{out}: cannot resume with changed options {diff} (saved {[saved[k] for k in diff]})")
+
+
+def json_norm(v):
+    return list(v) if isinstance(v, tuple | list) else v
+
+
+def finetune(
+    dfnet_run: str | Path,
+    nerf_run: str | Path,
+    unlabeled: str | Path,
+    out: str | Path,
+    config: FinetuneConfig = FinetuneConfig(),
+    resume: bool = False,
+    *,
+    device: str | torch.device | None = None,
+    progress: bool = False,
+) -> Path:
+    """Fine-tune a DFNet run into a DFNet_dm run at ``out`` (loadable by ``load_dfnet``). Returns ``out``.
+
+    ``unlabeled`` is ``DATA`` or ``DATA:SPLIT`` (see the protocols in the module docstring).
+    """
+    from dfnet.models.dfnet import load_dfnet, model_payload
+    from dfnet.models.nerfh import load_nerf
+
+    dfnet_run, nerf_run, out = Path(dfnet_run), Path(nerf_run), Path(out)
+    if config.batch_size < 1 or config.holdout_every < 2:
+        raise ConfigError("batch_size must be >= 1 and holdout_every >= 2")
+    if config.epochs is None and config.minutes is None:
+        raise ConfigError("give a budget: epochs or minutes")
+    dev = pick_device(str(device) if device is not None else None)
+    dfnet_cfg = read_run_config(dfnet_run)
+    if dfnet_cfg.get("stage") not in ("dfnet", "finetune"):
+        raise ConfigError(f"{dfnet_run}: expected a DFNet run, found a {dfnet_cfg.get('stage')!r} run")
+    if resume and not (out / "checkpoint.pt").is_file():
+        raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
+    if not resume and (out / "model.pt").exists():
+        raise ConfigError(f"{out}: already holds a run; pass resume=True (--resume) or choose another folder")
+
+    norm = Normalization.load(dfnet_run / "normalization.json")
+    data: UnlabeledSet = resolve_unlabeled(unlabeled, norm, dfnet_input_hw(dfnet_run, dfnet_cfg), config.protocol,
+                                           config.paper_skip, config.holdout_every, config.max_holdout)
+    train_f, hold_f = data.train.to(dev), data.holdout.to(dev)
+    mc = matching_config(config)
+
+    renderer = load_nerf(nerf_run, dev)
+    freeze(renderer)
+    extractor = load_dfnet(dfnet_run, dev) if config.matching == "feature" else None
+    if extractor is not None:
+        freeze(extractor)
+    model = load_dfnet(dfnet_run, dev)
+    model.train()
+    freeze_batchnorm(model)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=config.lr)
+    gen = torch.Generator().manual_seed(config.seed)
+
+    state = {"step": 0, "epoch": 0, "pos": 0, "elapsed": 0.0, "best": math.inf, "best_step": -1, "stale": 0,
+             "history": [], "order": None, "skipped": 0}
+    if resume:
+        ck = load_checkpoint(out / "checkpoint.pt", map_location=dev)
+        _check_resume(ck["config"], config, out)
+        model.load_state_dict(ck["model"])
+        freeze_batchnorm(model)
+        opt.load_state_dict(ck["optimizer"])
+        gen.set_state(ck["generator"])
+        state.update({k: ck[k] for k in state if k in ck})
+        log.info("%s: resuming at step %d (epoch %d)", out, state["step"], state["epoch"])
+    out.mkdir(parents=True, exist_ok=True)
+    extra = {"data": dfnet_cfg.get("data"), "protocol": config.protocol, "dfnet_run": str(dfnet_run),
+             "nerf_run": str(nerf_run), "unlabeled": data.describe(), "dfnet": dfnet_cfg,
+             "input_hw": list(train_f.hw)}
+    write_run_config(out, "finetune", asdict(config), **extra)
+    shutil.copyfile(dfnet_run / "normalization.json", out / "normalization.json")
+
+    def select(step: int) -> None:
+        model.eval()
+        val = holdout_loss(model, extractor, renderer, hold_f, mc)
+        model.train()
+        freeze_batchnorm(model)
+        state["history"].append({"step": step, "epoch": state["epoch"], "holdout_loss": val})
+        if val < state["best"]:
+            state.update(best=val, best_step=step, stale=0)
+            save_checkpoint(out / "model.pt", model_payload(model, stage="finetune", step=step,
+                                                            holdout_loss=val, protocol=config.protocol))
+        else:
+            state["stale"] += 1
+        log.info("step %d: held-out matching loss %.5f (best %.5f at step %d)", step, val, state["best"],
+                 state["best_step"])
+
+    def save_state() -> None:
+        save_checkpoint(out / "checkpoint.pt", {
+            "model": model_payload(model)["model"], "optimizer": opt.state_dict(), "generator": gen.get_state(),
+            "config": asdict(config), **{k: state[k] for k in state},
+        })
+
+    if not resume:
+        select(0)
+    n = len(train_f)
+    ckpt_timer = Every(config.checkpoint_seconds)
+    bar = _progress_bar(progress, config, state)
+    t_start, elapsed0 = time.monotonic(), state["elapsed"]
+    with StopRequest() as stop:
+        while not _budget_done(config, state["epoch"], state["elapsed"]) and not stop.requested:
+            if state["order"] is None or state["pos"] >= n:
+                if state["order"] is not None:
+                    state["epoch"] += 1
+                    state["pos"] = 0
+                    if config.select_every == 0:
+                        select(state["step"])
+                    if (config.patience is not None and state["stale"] >= config.patience) or _budget_done(
+                            config, state["epoch"], state["elapsed"]):
+                        break
+                state["order"] = torch.randperm(n, generator=gen).tolist()
+            idx = torch.tensor(state["order"][state["pos"]:state["pos"] + config.batch_size], device=dev)
+            state["pos"] += config.batch_size
+            loss = finetune_step(model, extractor, renderer, train_f, idx, mc, opt, params)
+            state["elapsed"] = elapsed0 + time.monotonic() - t_start
+            if loss is None:
+                log.warning("step %d: non-finite loss or gradient, step skipped", state["step"])
+                state["skipped"] += 1
+                if state["skipped"] > 20:
+                    save_state()
+                    raise TrainingDiverged(f"{out}: more than 20 non-finite steps; last good state kept")
+                continue
+            state["step"] += 1
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{loss:.4f}", best=f"{state['best']:.4f}", epoch=state["epoch"])
+            if config.select_every and state["step"] % config.select_every == 0:
+                select(state["step"])
+                if config.patience is not None and state["stale"] >= config.patience:
+                    break
+            if ckpt_timer.due():
+                save_state()
+    if bar is not None:
+        bar.close()
+    if not state["history"] or state["history"][-1]["step"] != state["step"]:
+        select(state["step"])
+    save_state()
+    _write_metrics(out, config, state, data, stop_requested=stop.requested)
+    return out
+
+
+def _progress_bar(progress: bool, config: FinetuneConfig, state: dict):
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(desc="finetune", unit="step", initial=state["step"], dynamic_ncols=True)
+
+
+def _write_metrics(out: Path, config: FinetuneConfig, state: dict, data: UnlabeledSet, stop_requested: bool):
+    from dfnet.atomic import atomic_write_json
+
+    atomic_write_json(out / "metrics.json", {
+        "stage": "finetune", "protocol": config.protocol, "matching": config.matching, "cosine": config.cosine,
+        "levels": list(config.levels), "steps": state["step"], "epochs": state["epoch"],
+        "train_seconds": round(state["elapsed"], 2), "best_step": state["best_step"],
+        "best_holdout_loss": state["best"], "initial_holdout_loss": state["history"][0]["holdout_loss"],
+        "history": state["history"], "unlabeled": data.describe(), "stopped_early": stop_requested,
+    })
+
+
+def with_budget(config: FinetuneConfig, minutes: float | None, epochs: int | None) -> FinetuneConfig:
+    """``config`` with the budget replaced when either is given."""
+    if minutes is None and epochs is None:
+        return config
+    return dataclasses.replace(config, minutes=minutes, epochs=epochs)
+
+
+__all__ = ["PRESETS", "FinetuneConfig", "finetune", "freeze_batchnorm", "matching_config"]

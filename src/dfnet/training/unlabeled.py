@@ -1,0 +1,127 @@
+"""Which unlabeled frames DFNet_dm fine-tunes on, and which it holds out for checkpoint selection.
+
+``DATA[:SPLIT]`` names a dataset folder and optionally a split. ``paper`` protocol: the split defaults
+to ``test`` and is subsampled every ``skip``-th frame of each sequence (5 for 7-Scenes-style scenes, 2
+for Cambridge, as the paper). ``clean``: the split defaults to ``unlabeled`` and may not be ``test``.
+Poses of these frames are loaded (the data layer always does) but never used for training or selection.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from dfnet.data.frames import Frames, load_frames
+from dfnet.data.normalization import Normalization
+from dfnet.data.scene import Scene
+from dfnet.errors import ConfigError, DataError
+
+EVAL_SPLIT = "test"
+"""The split evaluated by ``dfnet eval``; the clean protocol refuses it."""
+
+
+@dataclass(frozen=True)
+class UnlabeledSet:
+    """Unlabeled frames for fine-tuning and the held-out ones for selection."""
+
+    train: Frames
+    holdout: Frames
+    data: str
+    """Dataset folder."""
+    split: str
+    """Split the frames come from."""
+    protocol: str
+    skip: int
+    """Subsampling applied to the split (1 under 'clean')."""
+
+    def describe(self) -> dict:
+        return {"data": self.data, "split": self.split, "protocol": self.protocol, "skip": self.skip,
+                "n_train": len(self.train), "n_holdout": len(self.holdout),
+                "holdout_names": list(self.holdout.names)}
+
+
+def parse_data_split(text: str | Path) -> tuple[Path, str | None]:
+    """``DATA`` or ``DATA:SPLIT`` -> (path, split or None). A path that exists as given wins."""
+    text = str(text)
+    if Path(text).exists() or ":" not in text:
+        return Path(text), None
+    path, split = text.rsplit(":", 1)
+    if not split:
+        raise ConfigError(f"{text!r}: empty split name after ':'")
+    return Path(path), split
+
+
+def subsample_per_sequence(scene: Scene, indices: np.ndarray, skip: int) -> np.ndarray:
+    """Every ``skip``-th frame counted from the first of each sequence (sequence order kept)."""
+    if skip <= 1:
+        return indices
+    if not scene.sequence:
+        return indices[::skip]
+    seqs = np.asarray([scene.sequence[i] for i in indices])
+    keep = np.zeros(len(indices), dtype=bool)
+    for s in dict.fromkeys(seqs.tolist()):
+        pos = np.flatnonzero(seqs == s)
+        keep[pos[::skip]] = True
+    return indices[keep]
+
+
+def holdout_positions(n: int, every: int, cap: int) -> np.ndarray:
+    """Positions held out for selection: every ``every``-th of ``n``, at most ``cap`` (evenly spaced)."""
+    pos = np.arange(0, n, every)
+    if len(pos) > cap:
+        pos = pos[np.linspace(0, len(pos) - 1, cap).round().astype(int)]
+    return pos
+
+
+def default_skip(scene: Scene) -> int:
+    return 2 if scene.format in ("cambridge", "dsacstar") else 5
+
+
+def split_frames(scene: Scene, indices: np.ndarray, name: str, hw: tuple[int, int]) -> Frames:
+    """Decode the frames ``indices`` of ``scene`` at ``hw`` (a temporary split called ``name``)."""
+    return load_frames(replace(scene, splits={**scene.splits, name: indices}), name, hw)
+
+
+def resolve_unlabeled(
+    unlabeled: str | Path,
+    normalization: Normalization,
+    hw: tuple[int, int],
+    protocol: str,
+    paper_skip: int | None,
+    holdout_every: int,
+    max_holdout: int,
+) -> UnlabeledSet:
+    """Load the unlabeled frames of ``DATA[:SPLIT]`` under ``protocol`` at size ``hw``, split train/holdout.
+
+    The scene is read with ``normalization`` (the DFNet run's), so its APR frame is the run's.
+    """
+    from dfnet.data.loading import load_scene
+
+    path, split = parse_data_split(unlabeled)
+    scene = load_scene(path, normalization=normalization)
+    if protocol == "paper":
+        split = split or EVAL_SPLIT
+        skip = paper_skip or default_skip(scene)
+    elif protocol == "clean":
+        split = split or "unlabeled"
+        skip = 1
+        if split == EVAL_SPLIT:
+            raise ConfigError(f"{unlabeled}: the clean protocol never trains on the evaluated split "
+                              f"{EVAL_SPLIT!r}; use --protocol paper for the paper's transductive setting")
+    else:
+        raise ConfigError(f"unknown protocol {protocol!r}; expected 'clean' or 'paper'")
+    if split not in scene.splits:
+        raise DataError(path, f"no split {split!r} for the unlabeled frames; this scene has {sorted(scene.splits)}")
+    indices = subsample_per_sequence(scene, np.asarray(scene.split(split)), skip)
+    if len(indices) < 2:
+        raise DataError(path, f"split {split!r} has {len(indices)} frame(s) after subsampling by {skip}; "
+                              "need at least 2 (one to train on, one held out)")
+    hold = holdout_positions(len(indices), holdout_every, max_holdout)
+    train_idx = np.delete(indices, hold)
+    return UnlabeledSet(
+        train=split_frames(scene, train_idx, "dm-train", hw),
+        holdout=split_frames(scene, indices[hold], "dm-holdout", hw),
+        data=str(path), split=split, protocol=protocol, skip=skip,
+    )
