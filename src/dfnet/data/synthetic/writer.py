@@ -1,0 +1,185 @@
+"""``make_scene``: render the embedded room and write it in the 7-Scenes layout.
+
+Layout written (see ``docs/architecture.md``)::
+
+    OUT/TrainSplit.txt  TestSplit.txt  UnlabeledSplit.txt   (sequence1 / sequence2 / sequence3)
+    OUT/camera-intrinsics.txt                              (3x3 K, 7-Scenes number format)
+    OUT/scene.json                                         (settings, per-frame exposure and transients)
+    OUT/seq-0N/frame-NNNNNN.color.png | .depth.png | .pose.txt
+
+The folder is built as ``OUT.tmp-*`` beside ``OUT`` and renamed at the end, so an interrupted run
+never leaves a folder that looks complete.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+from dfnet.data.synthetic import exposure as ex
+from dfnet.data.synthetic.layout import ROOM_HI, ROOM_LO, default_layout
+from dfnet.data.synthetic.noise import NoiseBank
+from dfnet.data.synthetic.render import Occluders, render_frames
+from dfnet.data.synthetic.trajectory import TEST_PATH, TRAIN_PATH, UNLABELED_PATH, camera_path, nearest_distances
+from dfnet.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+TRANSIENT_FRACTION = 0.15
+"""Fraction of frames of every sequence with a transient occluder."""
+SEQUENCES = (("train", "Train", 1, TRAIN_PATH, ex.TRAIN_EXPOSURE),
+             ("test", "Test", 2, TEST_PATH, ex.TEST_EXPOSURE),
+             ("unlabeled", "Unlabeled", 3, UNLABELED_PATH, ex.TEST_EXPOSURE))
+"""(split, split-file prefix, sequence number, path, exposure range) of each sequence."""
+
+
+def format_7scenes_number(v: float) -> str:
+    """One number as the 7-Scenes pose files print it: ``%.7e`` with a 3-digit exponent, right-aligned in 16."""
+    mant, exp = f"{v:.7e}".split("e")
+    return f"{mant}e{exp[0]}{abs(int(exp)):03d}".rjust(16)
+
+
+def pose_text(world_from_cam: np.ndarray) -> str:
+    """A 4x4 pose as a 7-Scenes ``.pose.txt`` (tab after every number, CRLF line ends)."""
+    return "".join("".join(format_7scenes_number(x) + "\t" for x in row) + "\r\n" for row in world_from_cam)
+
+
+def intrinsics_text(fx: float, fy: float, cx: float, cy: float) -> str:
+    """3x3 K in the format of the 7-Scenes ``camera-intrinsics.txt``."""
+    k = [[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]
+    return "".join("".join(f"{x: .8e}\t" for x in row) + "\n" for row in k)
+
+
+def _write_sequence(folder: Path, poses: np.ndarray, gains, gammas, tr: ex.Transients, hw, intr, prims, bank,
+                    device, chunk_frames: int, progress: Callable[[int], None] | None) -> None:
+    folder.mkdir()
+    n = poses.shape[0]
+    for start in range(0, n, chunk_frames):
+        sl = slice(start, min(n, start + chunk_frames))
+        pose_t = torch.tensor(poses[sl, :3, :], dtype=torch.float32, device=device)
+        k_t = torch.tensor(intr, dtype=torch.float32, device=device).expand(pose_t.shape[0], 4)
+        centres = poses[sl, :3, :3] @ tr.offset_cam[sl, :, None]
+        occ = Occluders(
+            center=torch.tensor(centres[..., 0] + poses[sl, :3, 3], dtype=torch.float32, device=device),
+            radius=torch.tensor(tr.radius[sl], dtype=torch.float32, device=device),
+            hue=torch.tensor(tr.hue[sl], dtype=torch.float32, device=device),
+        )
+        colour, depth, _ = render_frames(pose_t, k_t, hw, prims, bank, occ)
+        colour, depth = colour.cpu().numpy(), depth.cpu().numpy()
+        for j in range(colour.shape[0]):
+            i = start + j
+            stem = folder / f"frame-{i:06d}"
+            rgb = ex.apply_exposure(colour[j], float(gains[i]), float(gammas[i]))
+            Image.fromarray(rgb).save(f"{stem}.color.png", format="PNG")
+            mm = np.where(np.isfinite(depth[j]), np.round(depth[j] * 1000.0), 0).clip(0, 65535).astype(np.uint16)
+            Image.fromarray(mm).save(f"{stem}.depth.png", format="PNG")
+            Path(f"{stem}.pose.txt").write_bytes(pose_text(poses[i]).encode("ascii"))
+            if progress is not None:
+                progress(1)
+
+
+def make_scene(
+    out: str | Path,
+    *,
+    height: int = 120,
+    width: int = 160,
+    n_train: int = 200,
+    n_test: int = 100,
+    n_unlabeled: int = 100,
+    seed: int = 0,
+    overwrite: bool = False,
+    device: str | torch.device = "cpu",
+    progress: Callable[[int], None] | None = None,
+) -> Path:
+    """Render the embedded synthetic room into ``out`` (7-Scenes layout) and return ``out``.
+
+    Deterministic: the same arguments give byte-identical files (on the same device). ``out`` may be
+    missing or an empty folder; an existing non-empty folder is replaced only with ``overwrite``.
+    ``progress`` is called with 1 after every written frame.
+    """
+    out = Path(out)
+    if min(height, width) < 4 or min(n_train, n_test) < 1 or n_unlabeled < 0:
+        raise ConfigError(f"make-scene: need height, width >= 4, n_train, n_test >= 1 (got {height}x{width}, "
+                          f"{n_train}/{n_test}/{n_unlabeled})")
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not overwrite)):
+        raise ConfigError(f"{out}: exists and is not an empty folder; choose another path or pass overwrite")
+    t0 = time.perf_counter()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+    try:
+        info = _build(tmp, height, width, {"train": n_train, "test": n_test, "unlabeled": n_unlabeled}, seed,
+                      torch.device(device), progress)
+        info["generation_seconds"] = round(time.perf_counter() - t0, 3)
+        (tmp / "scene.json").write_text(json.dumps(info, indent=1) + "\n")
+        os.chmod(tmp, 0o755)
+        if out.exists():
+            old = out.parent / f"{out.name}.old-{os.getpid()}"
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    logger.info("wrote %s in %.1f s", out, time.perf_counter() - t0)
+    return out
+
+
+def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: int, device, progress) -> dict:
+    f = 585.0 * width / 640.0
+    intr = (f, f, width / 2.0, height / 2.0)
+    (root / "camera-intrinsics.txt").write_text(intrinsics_text(*intr))
+    prims = default_layout()
+    bank = NoiseBank(seed, device=device)
+    sequences, centres = {}, {}
+    for split, prefix, number, path, exp_range in SEQUENCES:
+        n = counts[split]
+        if n == 0:
+            continue
+        (root / f"{prefix}Split.txt").write_text(f"sequence{number}\n")
+        poses = camera_path(n, path, np.random.default_rng([seed, number, 1]))
+        gains, gammas = ex.exposure_schedule(n, exp_range, np.random.default_rng([seed, number, 2]))
+        tr = ex.draw_transients(n, TRANSIENT_FRACTION, np.random.default_rng([seed, number, 3]))
+        folder = f"seq-{number:02d}"
+        _write_sequence(root / folder, poses, gains, gammas, tr, (height, width), intr, prims, bank, device,
+                        max(1, (1 << 18) // (height * width)), progress)
+        centres[split] = poses[:, :3, 3]
+        sequences[split] = {
+            "folder": folder,
+            "split_file": f"{prefix}Split.txt",
+            "log2_gain_range": [float(np.log2(gains).min()), float(np.log2(gains).max())],
+            "gamma_range": [float(gammas.min()), float(gammas.max())],
+            "transient_fraction": float(tr.flags.mean()),
+            "frames": [
+                {"name": f"{folder}/frame-{i:06d}", "gain": round(float(gains[i]), 6),
+                 "gamma": round(float(gammas[i]), 6), "transient": bool(tr.flags[i]),
+                 **({"transient_center_cam": [round(float(x), 6) for x in tr.offset_cam[i]],
+                     "transient_radius": round(float(tr.radius[i]), 6)} if tr.flags[i] else {})}
+                for i in range(n)
+            ],
+        }
+    d = nearest_distances(centres["test"], centres["train"])
+    return {
+        "generator": "dfnet.data.synthetic",
+        "format_version": 1,
+        "settings": {"height": height, "width": width, "n_train": counts["train"], "n_test": counts["test"],
+                     "n_unlabeled": counts["unlabeled"], "seed": seed, "transient_fraction": TRANSIENT_FRACTION},
+        "intrinsics": {"fx": intr[0], "fy": intr[1], "cx": intr[2], "cy": intr[3]},
+        "world": "metres, z up, floor at z=0; poses camera-to-world with OpenCV camera axes",
+        "room": {"lo": list(ROOM_LO), "hi": list(ROOM_HI)},
+        "exposure_model": "colour = clip(gain * linear, 0, 1) ** (1 / gamma), 8-bit",
+        "depth_model": "uint16 millimetres along the optical axis, 0 = invalid; transients included",
+        "test_to_train_median_m": float(np.median(d)),
+        "sequences": sequences,
+    }
