@@ -53,11 +53,10 @@ def run_info(o: InfoOptions) -> int:
 def run_poses(o: PosesOptions) -> int:
     from dfnet.atomic import atomic_write_text
     from dfnet.data.inspect import format_poses
-    from dfnet.errors import DataError
+    from dfnet.data.loading import require_split
 
     scene = _load(o)
-    if o.split not in scene.splits:
-        raise DataError(o.path, f"no split {o.split!r}; this scene has {sorted(scene.splits)}")
+    require_split(scene, o.split)
     atomic_write_text(o.out, format_poses(scene, o.split, o.frame))
     print(f"wrote {len(scene.split(o.split))} poses ({o.frame} frame, split {o.split}) to {o.out}")
     return 0

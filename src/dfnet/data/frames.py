@@ -12,6 +12,7 @@ import torch
 from torch import Tensor
 
 from dfnet.data.images import load_image, luma_histogram, resized_hw, scale_intrinsics
+from dfnet.data.loading import require_split
 from dfnet.data.scene import Scene
 from dfnet.errors import DataError
 
@@ -74,7 +75,7 @@ def load_frames(scene: Scene, split: str = "all", size_hw: tuple[int, int] | int
     ``size_hw``: (H, W), or an int short side, or None for the full size. ``bins`` histogram bins.
     A missing, truncated or corrupt image raises :class:`DataError` naming it (and the frame).
     """
-    indices = np.asarray(scene.split(split), dtype=np.int64)
+    indices = np.asarray(require_split(scene, split), dtype=np.int64)
     if len(indices) == 0:
         raise DataError(scene.root, f"split {split!r} has no frames")
     hw = target_hw(scene, indices, size_hw)

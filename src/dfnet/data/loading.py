@@ -125,3 +125,20 @@ def nearest_distances(a_centres: np.ndarray, b_centres: np.ndarray) -> np.ndarra
         d = np.linalg.norm(a[i : i + 1024, None, :] - b[None, :, :], axis=-1)
         out[i : i + 1024] = d.min(1)
     return out
+
+
+_SPLIT_SOURCES = {
+    "7scenes": "{root}/{Name}Split.txt",
+    "cambridge": "{root}/dataset_{split}.txt",
+    "dsacstar": "{root}/{split}/rgb and {root}/{split}/poses",
+    "nerfstudio": "{root}/transforms_{split}.json or '{split}_filenames' in transforms.json",
+}
+
+
+def require_split(scene: Scene, split: str) -> np.ndarray:
+    """Frame indices of ``split``; a DataError names the file that would define it and the splits there are."""
+    if split in scene.splits:
+        return scene.splits[split]
+    where = _SPLIT_SOURCES.get(scene.format, "{root} (this format has only 'all')")
+    expected = where.format(root=scene.root, split=split, Name=split.capitalize())
+    raise DataError(scene.root, f"no split {split!r} (expected {expected}); this scene has {sorted(scene.splits)}")
