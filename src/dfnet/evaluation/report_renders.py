@@ -1,0 +1,235 @@
+"""Report figures that need the trained models: NeRF-H renders, DFNet feature maps, L_dm around the true
+pose, RVS samples. Models are loaded lazily (``dfnet.models.nerfh.load_nerf``,
+``dfnet.models.dfnet.load_dfnet``); any figure that cannot be made is listed as missing with its reason.
+
+Poses here are in the APR frame (OpenGL camera axes), as the renderer takes them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dfnet.evaluation.plots import plot_loss_vs_offset, plot_rvs_poses
+from dfnet.evaluation.plots_images import plot_feature_maps, plot_render_strip, plot_rvs_samples
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RenderFigureConfig:
+    """How much the model-based report figures render (kept small: they run on a CPU)."""
+
+    strip_frames: int = 2
+    """Test frames shown in the render strip."""
+    short_side: int = 60
+    """Render size (short side, pixels) when the runs do not say which size they were trained at."""
+    curve_points: int = 9
+    """Offsets per side of the L_dm curve (odd, so 0 is included)."""
+    curve_frames: int = 2
+    """Test frames the L_dm curve is averaged over."""
+    rvs_samples: int = 8
+    """Virtual views in the RVS grid."""
+    seed: int = 0
+    """Seed of the RVS draw."""
+
+
+def _find_hw(cfg: dict) -> tuple[int, int] | None:
+    for d in (cfg, cfg.get("config") or {}):
+        for key in ("input_hw", "render_hw", "image_hw", "size_hw", "hw"):
+            v = d.get(key)
+            if isinstance(v, list | tuple) and len(v) == 2:
+                return int(v[0]), int(v[1])
+    return None
+
+
+def _pick_runs(infos):
+    from dfnet.evaluation.report import read_run
+
+    nerf = next((i for i in infos if i.stage == "nerf" and "NeRF-W" not in i.label), None)
+    nerf_w = next((i for i in infos if i.stage == "nerf" and "NeRF-W" in i.label), None)
+    dfnet = next((i for i in infos if i.label == "DFNet"), None) or next(
+        (i for i in infos if i.stage in ("dfnet", "finetune")), None)
+    if nerf is None:  # the NeRF-H a DFNet or DFNet_dm run was trained against
+        for i in infos:
+            ref = i.config.get("nerf_run") or (i.config.get("config") or {}).get("nerf_run")
+            if isinstance(ref, str) and Path(ref).is_dir():
+                nerf = read_run(ref)
+                break
+    finetune = next((i for i in infos if i.stage == "finetune"), None)
+    return nerf, nerf_w, dfnet, finetune
+
+
+def _frames(run, split: str, hw, short_side: int):
+    from dfnet.data.frames import load_frames
+    from dfnet.data.loading import load_scene
+    from dfnet.data.normalization import Normalization
+
+    data = run.config.get("data")
+    if not data:
+        raise ValueError(f"{run.path}/config.json names no dataset ('data')")
+    norm_file = run.path / "normalization.json"
+    norm = Normalization.load(norm_file) if norm_file.is_file() else None
+    scene = load_scene(data, normalization=norm, skip_missing=True)
+    return load_frames(scene, split, hw or short_side)
+
+
+def _evenly(n: int, k: int) -> list[int]:
+    return sorted({int(round(x)) for x in np.linspace(0, n - 1, min(k, n))})
+
+
+def render_figures(rep, infos: Sequence, split: str, figs: Path, config: RenderFigureConfig = RenderFigureConfig()):
+    """Add every model-based figure the runs allow to ``rep`` (a :class:`dfnet.evaluation.report.Report`)."""
+    nerf, nerf_w, dfnet, finetune = _pick_runs(infos)
+    if nerf is None:
+        rep.missing.append("render, feature, L_dm and RVS figures: no NeRF-H run given or referenced")
+        return
+    try:
+        from dfnet.device import pick_device
+        from dfnet.models.nerfh import load_nerf
+
+        device = pick_device()
+        renderer = load_nerf(nerf.path, device)
+    except Exception as e:  # noqa: BLE001 - a report lists what it cannot draw
+        rep.missing.append(f"render, feature, L_dm and RVS figures: cannot load the NeRF-H run {nerf.path}: {e}")
+        return
+    steps = [("render strip", lambda: _strip(rep, nerf, nerf_w, renderer, split, figs, config, device)),
+             ("RVS samples", lambda: _rvs(rep, nerf, dfnet, renderer, figs, config, device))]
+    if dfnet is None:
+        rep.missing.append("feature maps and the L_dm curve: no DFNet run given")
+    else:
+        steps += [("feature maps and L_dm curve",
+                   lambda: _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device))]
+    for name, fn in steps:
+        try:
+            with torch.no_grad():
+                fn()
+        except Exception as e:  # noqa: BLE001
+            log.debug("report figure %s failed", name, exc_info=True)
+            rep.missing.append(f"{name}: {type(e).__name__}: {e}")
+
+
+def _render(renderer, poses, k, hw, hist, device) -> torch.Tensor:
+    out = renderer.render(poses.to(device), k.to(device), tuple(hw), hist.to(device))
+    return out.detach().float().cpu()
+
+
+def _strip(rep, nerf, nerf_w, renderer, split, figs, config, device) -> None:
+    f = _frames(nerf, split, _find_hw(nerf.config), config.short_side)
+    idx = _evenly(len(f), config.strip_frames)
+    hist = f.histograms
+    # "another frame's histogram": the frame of the split whose histogram differs most (L1)
+    other = [int(torch.argmax((hist - hist[i]).abs().sum(1))) for i in idx]
+    own = _render(renderer, f.world_from_cam[idx], f.intrinsics[idx], f.hw, hist[idx], device)
+    swapped = _render(renderer, f.world_from_cam[idx], f.intrinsics[idx], f.hw, hist[other], device)
+    w = None
+    if nerf_w is not None:
+        from dfnet.models.nerfh import load_nerf
+
+        w = _render(load_nerf(nerf_w.path, device), f.world_from_cam[idx], f.intrinsics[idx], f.hw, hist[idx], device)
+    else:
+        rep.missing.append("NeRF-W (frame code) column of the render strip: no NeRF run with frame codes given")
+    rows = [[f.images[i], own[j], swapped[j], None if w is None else w[j]] for j, i in enumerate(idx)]
+    titles = [f"{f.names[i]}\n(other: {Path(f.names[o]).name})" for i, o in zip(idx, other, strict=True)]
+    p = plot_render_strip(figs / "renders.png", rows, titles)
+    rep.add("figure", (p, "Real test image | NeRF-H render at the true pose with the frame's own histogram | with "
+                          "the most different histogram of the split | NeRF-W with frame codes (mean training "
+                          "code, since test frames have none)."))
+
+
+def _rvs_settings(dfnet) -> tuple[float, float, float]:
+    opts = (dfnet.config.get("config") or {}) if dfnet is not None else {}
+    return float(opts.get("rvs_trans", 0.2)), float(opts.get("rvs_rot_deg", 10.0)), float(opts.get("rvs_d_max", 0.2))
+
+
+def _rvs(rep, nerf, dfnet, renderer, figs, config, device) -> None:
+    from dfnet.geometry import perturb_poses, pose_errors
+
+    f = _frames(nerf, "train", _find_hw(nerf.config), config.short_side)
+    trans, rot, d_max = _rvs_settings(dfnet)
+    gen = torch.Generator().manual_seed(config.seed)
+    virtual = perturb_poses(f.world_from_cam.double(), trans_max=trans, rot_max_deg=rot, d_max=d_max,
+                            generator=gen).to(f.world_from_cam.dtype)
+    idx = _evenly(len(f), config.rvs_samples)
+    imgs = _render(renderer, virtual[idx], f.intrinsics[idx], f.hw, f.histograms[idx], device)
+    t, r = pose_errors(virtual[idx], f.world_from_cam[idx])
+    titles = [f"{Path(f.names[i]).name}: +{float(a):.2f} m, {float(b):.1f}°" for i, a, b in zip(idx, t, r, strict=True)]
+    p = plot_rvs_samples(figs / "rvs_samples.png", list(imgs), titles)
+    rep.add("figure", (p, f"Random view synthesis: NeRF-H renders at training poses perturbed by up to {trans:g} m "
+                          f"per axis and {rot:g}° per world axis (title: offset from the source pose)."))
+    p = plot_rvs_poses(figs / "rvs_poses.png", f.world_from_cam, virtual, camera_up=(0.0, 1.0, 0.0))
+    rep.add("figure", (p, "Training cameras (black) and one RVS virtual camera drawn from each (orange), top view."))
+
+
+def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device) -> None:
+    from dfnet.models.dfnet import load_dfnet
+    from dfnet.training.matching import MatchingConfig, extract_features
+
+    model = load_dfnet(dfnet.path, device).eval()
+    f = _frames(dfnet, split, _find_hw(dfnet.config), config.short_side)
+    i = _evenly(len(f), 1)[0]
+    real = f.images[i:i + 1]
+    rendered = _render(renderer, f.world_from_cam[i:i + 1], f.intrinsics[i:i + 1], f.hw, f.histograms[i:i + 1],
+                       device)
+    levels = (0, 1, 2)
+    fr = [x[0].cpu() for x in extract_features(model, real.to(device), levels)]
+    fn = [x[0].cpu() for x in extract_features(model, rendered.to(device), levels)]
+    p = plot_feature_maps(figs / "features.png", {"real image": real[0], "NeRF-H render": rendered[0]},
+                          {"real image": fr, "NeRF-H render": fn},
+                          level_names=[f"level {lv} (PCA of {fr[lv].shape[0]} ch.)" for lv in levels])
+    rep.add("figure", (p, f"DFNet features of a real test image ({f.names[i]}) and of the NeRF-H render at its pose: "
+                          "the first three principal components (fitted on both maps together) as RGB, "
+                          "so matching colours mean matching features (paper fig. 3)."))
+    opts = (finetune.config.get("config") or {}) if finetune is not None else {}
+    mc = MatchingConfig(cosine=opts.get("cosine", "per_channel"), levels=tuple(opts.get("levels", (0,))),
+                        render_scale=float(opts.get("render_scale", 0.25)))
+    _loss_curve(rep, model, renderer, f, mc, figs, config, device, _rvs_settings(dfnet))
+
+
+def _offset_poses(pose: torch.Tensor, kind: str, offsets: np.ndarray) -> torch.Tensor:
+    from dfnet.geometry import so3_exp
+
+    out = pose.expand(len(offsets), 3, 4).clone()
+    o = torch.as_tensor(offsets, dtype=pose.dtype)
+    if kind == "t":  # along the camera's right axis
+        out[:, :, 3] = out[:, :, 3] + o[:, None] * pose[:, 0][None]
+    else:  # pan about the camera's up axis (OpenGL y)
+        omega = torch.zeros(len(offsets), 3, dtype=pose.dtype)
+        omega[:, 1] = torch.deg2rad(o)
+        out[:, :, :3] = pose[:, :3] @ so3_exp(omega)
+    return out
+
+
+def _loss_curve(rep, model, renderer, f, mc, figs, config, device, rvs) -> None:
+    from dfnet.training.matching import MatchingConfig, matching_loss, render_for_matching
+
+    k = config.curve_points | 1
+    t_max, r_max = 2 * rvs[0], 2 * rvs[1]
+    offsets = {"t": np.linspace(-t_max, t_max, k), "r": np.linspace(-r_max, r_max, k)}
+    photo = MatchingConfig(matching="photometric", render_scale=mc.render_scale)
+    curves = {kind: {"feature loss L_dm": np.zeros(k), "photometric (RGB MSE)": np.zeros(k)} for kind in offsets}
+    frames = _evenly(len(f), config.curve_frames)
+    for i in frames:
+        for kind, off in offsets.items():
+            poses = _offset_poses(f.world_from_cam[i], kind, off)
+            imgs = render_for_matching(lambda p, kk, hw, h: renderer.render(p, kk, hw, h), poses.to(device),
+                                       f.intrinsics[i].expand(k, 4).to(device), f.hw,
+                                       f.histograms[i].expand(k, -1).to(device), mc.render_scale)
+            real = f.images[i:i + 1].expand(k, -1, -1, -1).to(device)
+            curves[kind]["feature loss L_dm"] += matching_loss(model, real, imgs, mc).cpu().numpy() / len(frames)
+            curves[kind]["photometric (RGB MSE)"] += matching_loss(None, real, imgs, photo).cpu().numpy() / len(frames)
+    p = plot_loss_vs_offset(figs / "loss_vs_offset.png",
+                            {n: (offsets["t"], v) for n, v in curves["t"].items()},
+                            {n: (offsets["r"], v) for n, v in curves["r"].items()})
+    rep.add("figure", (p, f"Matching loss against a pose offset from the true pose, averaged over {len(frames)} test "
+                          f"frame(s): translation along the camera's right axis (left), pan about its up axis "
+                          f"(right). Each curve is divided by its maximum. Feature loss: {mc.cosine} cosine, "
+                          f"levels {list(mc.levels)}, renders at {mc.render_scale:g} of the input size."))
+    if not math.isfinite(float(curves["t"]["feature loss L_dm"].sum())):
+        rep.missing.append("L_dm curve: non-finite losses")
