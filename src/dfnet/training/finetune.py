@@ -59,8 +59,9 @@ class FinetuneConfig:
     """Cosine form of L_dm: 'per_channel' (official code) or 'per_pixel' (the paper's formula)."""
     levels: tuple[int, ...] = (0,)
     """Feature levels matched (0 finest; paper table 6(a): the finest alone is best)."""
-    render_scale: float = 0.25
-    """Render size as a fraction of the input size per side (paper: 1/4), upsampled bicubically."""
+    render_scale: float | None = None
+    """Render size as a fraction of the input size per side, upsampled bicubically (paper: 1/4);
+    None: the DFNet run's own ``render_hw`` / ``input_hw``."""
     protocol: Protocol = "clean"
     """Where the unlabeled images come from (see the module docstring)."""
     paper_skip: int | None = None
@@ -223,9 +224,13 @@ def finetune(
     if not resume and (out / "model.pt").exists():
         raise ConfigError(f"{out}: already holds a run; pass resume=True (--resume) or choose another folder")
 
+    hw = dfnet_input_hw(dfnet_run, dfnet_cfg)
+    if config.render_scale is None:
+        render_hw = dfnet_cfg.get("config", {}).get("render_hw")
+        config = dataclasses.replace(config, render_scale=float(render_hw[0]) / hw[0] if render_hw else 0.25)
     norm = Normalization.load(dfnet_run / "normalization.json")
-    data: UnlabeledSet = resolve_unlabeled(unlabeled, norm, dfnet_input_hw(dfnet_run, dfnet_cfg), config.protocol,
-                                           config.paper_skip, config.holdout_every, config.max_holdout)
+    data: UnlabeledSet = resolve_unlabeled(unlabeled, norm, hw, config.protocol, config.paper_skip,
+                                           config.holdout_every, config.max_holdout)
     train_f, hold_f = data.train.to(dev), data.holdout.to(dev)
     mc = matching_config(config)
 

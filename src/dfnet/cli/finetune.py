@@ -1,0 +1,98 @@
+"""``dfnet finetune`` (DFNet_dm by direct feature matching) and ``dfnet localize`` (single images)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from dfnet.cli.args import arg
+from dfnet.cli.main import Command
+
+
+@dataclass(frozen=True)
+class FinetuneOptions:
+    dfnet_run: Path = arg(help="the DFNet run to fine-tune (its model is also the frozen feature extractor)",
+                          positional=True)
+    nerf: Path = arg(help="the NeRF-H run to render with")
+    unlabeled: str = arg(help="unlabeled images: DATA or DATA:SPLIT (clean: default split 'unlabeled'; "
+                              "paper: the test split, every 5th / 2nd frame)")
+    out: Path = arg(help="output run folder")
+    preset: Literal["cpu", "quick", "paper"] = arg("cpu", help="starting settings (then the flags below)")
+    matching: Literal["feature", "photometric"] | None = arg(None, help="feature (L_dm) or photometric (baseline)")
+    cosine: Literal["per_channel", "per_pixel"] | None = arg(None, help="cosine form of L_dm")
+    levels: tuple[int, ...] | None = arg(None, help="feature levels matched (0 finest, 1 middle, 2 coarse)")
+    protocol: Literal["clean", "paper"] | None = arg(None, help="where unlabeled images come from (default clean)")
+    lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
+    minutes: float | None = arg(None, help="training-time budget, minutes (counted across resumes)")
+    epochs: int | None = arg(None, help="epoch budget (passes over the unlabeled frames)")
+    resume: bool = arg(False, help="continue the run in --out from its checkpoint.pt")
+    device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
+    progress: bool = arg(True, help="show a progress bar")
+
+
+def run_finetune(o: FinetuneOptions) -> int:
+    import dataclasses
+
+    from dfnet.training.finetune import PRESETS, finetune, with_budget
+
+    cfg = PRESETS[o.preset]
+    overrides = {k: getattr(o, k) for k in ("matching", "cosine", "levels", "protocol", "lr")
+                 if getattr(o, k) is not None}
+    cfg = with_budget(dataclasses.replace(cfg, **overrides), o.minutes, o.epochs)
+    out = finetune(o.dfnet_run, o.nerf, o.unlabeled, o.out, cfg, resume=o.resume, device=o.device,
+                   progress=o.progress)
+    metrics = json.loads((out / "metrics.json").read_text())
+    print(f"{out}: {metrics['steps']} steps, protocol {metrics['protocol']}, held-out matching loss "
+          f"{metrics['initial_holdout_loss']:.4f} -> {metrics['best_holdout_loss']:.4f} (step {metrics['best_step']})")
+    return 0
+
+
+@dataclass(frozen=True)
+class LocalizeOptions:
+    run: Path = arg(help="a DFNet or DFNet_dm run", positional=True)
+    images: tuple[Path, ...] = arg(help="image files (PNG/JPEG), resized to the run's input size", positional=True)
+    refine: int = arg(0, help="test-time refinement steps per image (direct matching against NeRF-H)")
+    json: bool = arg(False, help="print one JSON document instead of text")
+    nerf: Path | None = arg(None, help="NeRF-H run (default: the one recorded in the run)")
+    intrinsics: tuple[float, ...] | None = arg(None, help="fx fy cx cy in pixels of the given images "
+                                                          "(default: the run's dataset)")
+    loss: bool = arg(True, help="report the matching loss at the pose (renders once per image)")
+    device: str | None = arg(None, help="cpu, cuda, ... (default: CUDA when present)")
+
+
+def format_localization(r) -> str:
+    t, q = r.tum()
+    m = " ".join(f"{v:.6f}" for v in r.world_from_cam.reshape(-1))
+    loss = "n/a" if r.loss is None else f"{r.loss:.5f}"
+    if r.refine_steps and r.initial_loss is not None:
+        loss = f"{r.initial_loss:.5f} -> {loss} ({r.refine_steps} steps)"
+    return (f"{r.name}  loss {loss}  {r.ms:.1f} ms\n"
+            f"  12col {m}\n"
+            f"  tum   {' '.join(f'{v:.6f}' for v in t)} {' '.join(f'{v:.6f}' for v in q)}")
+
+
+def run_localize(o: LocalizeOptions) -> int:
+    from dfnet.errors import ConfigError
+    from dfnet.evaluation.localize import localize_images
+
+    if o.intrinsics is not None and len(o.intrinsics) != 4:
+        raise ConfigError(f"--intrinsics takes 4 numbers (fx fy cx cy), got {len(o.intrinsics)}")
+    results = localize_images(o.run, list(o.images), refine=o.refine, intrinsics=o.intrinsics, nerf_run=o.nerf,
+                              device=o.device, with_loss=o.loss)
+    if o.json:
+        print(json.dumps({"run": str(o.run), "frame": "raw (dataset metric frame, OpenCV camera axes)",
+                          "images": [r.to_dict() for r in results]}, indent=2))
+    else:
+        for r in results:
+            print(format_localization(r))
+    return 0
+
+
+COMMANDS = [
+    Command(("finetune",), FinetuneOptions, run_finetune,
+            help="DFNet_dm: fine-tune a DFNet run's pose regressor on unlabeled images by direct feature matching"),
+    Command(("localize",), LocalizeOptions, run_localize,
+            help="localize image files with a DFNet / DFNet_dm run (pose in the dataset frame, matching loss, ms)"),
+]

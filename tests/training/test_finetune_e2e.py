@@ -1,0 +1,103 @@
+"""Seconds-long smoke test: fine-tune a tiny DFNet run against an analytic renderer, resume, localize a PNG."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+import dfnet.models.nerfh as nerfh
+from dfnet.cli.main import main
+from dfnet.data.normalization import Normalization
+from dfnet.errors import ConfigError
+from dfnet.models.dfnet import load_dfnet, model_payload
+from dfnet.training.checkpoint import save_checkpoint
+from dfnet.training.finetune import FinetuneConfig, finetune
+from dfnet.training.runstate import read_run_config, write_run_config
+from tests.training.dm_fakes import PlaneRenderer, look_down
+from tests.training.test_finetune_step import _tiny_dfnet
+
+HW = (32, 32)
+K = (16.0, 16.0, 16.0, 16.0)
+
+
+def _write_scene(root: Path) -> None:
+    """A 7-Scenes-layout scene of the textured plane: seq-01 train, seq-02 test, seq-03 unlabeled."""
+    ren, norm = PlaneRenderer(), Normalization.identity()
+    root.mkdir(parents=True)
+    k = torch.tensor([K])
+    for seq, split in ((1, "Train"), (2, "Test"), (3, "Unlabeled")):
+        (root / f"{split}Split.txt").write_text(f"sequence{seq}\n")
+        d = root / f"seq-{seq:02d}"
+        d.mkdir(parents=True)
+        for i in range(5):
+            apr = look_down(0.06 * i - 0.1 + 0.02 * seq, 0.03 * i - 0.05, 2.0 + 0.02 * seq)[None]
+            img = ren.render(apr.float(), k, HW, torch.ones(1, 10) / 10)[0].clamp(0, 1)
+            Image.fromarray((img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)).save(
+                d / f"frame-{i:06d}.color.png")
+            raw = np.vstack([norm.raw_from_apr(apr.double())[0].numpy(), [0, 0, 0, 1]])
+            np.savetxt(d / f"frame-{i:06d}.pose.txt", raw)
+    np.savetxt(root / "camera-intrinsics.txt", np.array([[K[0], 0, K[2]], [0, K[1], K[3]], [0, 0, 1]]))
+
+
+@pytest.fixture()
+def runs(tmp_path, monkeypatch):
+    data = tmp_path / "scene"
+    _write_scene(data)
+    dfnet_run = tmp_path / "dfnet"
+    save_checkpoint(dfnet_run / "model.pt", model_payload(_tiny_dfnet()))
+    Normalization.identity().save(dfnet_run / "normalization.json")
+    nerf_run = tmp_path / "nerf"
+    nerf_run.mkdir()
+    write_run_config(dfnet_run, "dfnet", {"input_hw": list(HW), "render_hw": [16, 16]}, data=str(data),
+                     nerf_run=str(nerf_run))
+    monkeypatch.setattr(nerfh, "load_nerf", lambda run, device: PlaneRenderer(), raising=False)
+    return data, dfnet_run, nerf_run
+
+
+def test_finetune_resume_and_localize(runs, tmp_path, capsys):
+    data, dfnet_run, nerf_run = runs
+    out = tmp_path / "dm"
+    cfg = FinetuneConfig(epochs=1, lr=1e-4, holdout_every=3)
+    assert finetune(dfnet_run, nerf_run, data, out, cfg) == out
+    saved = read_run_config(out, "finetune")
+    assert saved["protocol"] == "clean" and saved["config"]["render_scale"] == 0.5
+    assert saved["unlabeled"]["split"] == "unlabeled" and saved["input_hw"] == list(HW)
+    metrics = json.loads((out / "metrics.json").read_text())
+    # 5 unlabeled frames: positions 0 and 3 held out, 3 trained on; one epoch = 3 steps
+    assert metrics["steps"] == 3 and metrics["unlabeled"]["n_holdout"] == 2
+    assert metrics["protocol"] == "clean" and metrics["best_holdout_loss"] <= metrics["initial_holdout_loss"]
+    assert (out / "normalization.json").read_text() == (dfnet_run / "normalization.json").read_text()
+    model = load_dfnet(out)  # loadable like a DFNet run
+    assert model.pose_head.weight.shape == (12, 32)
+
+    finetune(dfnet_run, nerf_run, data, out, FinetuneConfig(epochs=2, lr=1e-4, holdout_every=3), resume=True)
+    assert json.loads((out / "metrics.json").read_text())["steps"] == 6
+    with pytest.raises(ConfigError):  # changed options cannot resume
+        finetune(dfnet_run, nerf_run, data, out, FinetuneConfig(epochs=3, lr=1e-3, holdout_every=3), resume=True)
+    with pytest.raises(ConfigError):  # clean never trains on the evaluated split
+        finetune(dfnet_run, nerf_run, f"{data}:test", tmp_path / "x", cfg)
+
+    png = data / "seq-02" / "frame-000002.color.png"
+    assert main(["localize", str(out), str(png), "--refine", "3", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    (r,) = doc["images"]
+    assert r["name"] == png.name and r["refine_steps"] == 3 and r["ms"] > 0
+    assert len(r["world_from_cam"]) == 12 and len(r["quaternion_xyzw"]) == 4
+    assert r["loss"] <= r["initial_loss"]
+    rot = np.asarray(r["world_from_cam"]).reshape(3, 4)[:, :3]
+    assert np.allclose(rot @ rot.T, np.eye(3), atol=1e-5)
+    assert main(["localize", str(dfnet_run), str(png)]) == 0
+    assert "tum" in capsys.readouterr().out
+
+
+def test_paper_protocol_subsamples_the_test_split(runs, tmp_path):
+    data, dfnet_run, nerf_run = runs
+    out = finetune(dfnet_run, nerf_run, data, tmp_path / "dm-paper",
+                   FinetuneConfig(protocol="paper", paper_skip=2, epochs=1, holdout_every=2))
+    u = read_run_config(out)["unlabeled"]
+    # test frames 0, 2, 4 (every 2nd); positions 0 and 2 held out
+    assert u["protocol"] == "paper" and u["split"] == "test" and u["n_train"] == 1 and u["n_holdout"] == 2
+    assert json.loads((out / "metrics.json").read_text())["protocol"] == "paper"
