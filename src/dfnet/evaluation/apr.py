@@ -1,0 +1,147 @@
+"""Evaluate a DFNet (or DFNet_dm) run on a split: predictions in the dataset's metric frame and error summaries.
+
+The network regresses raw 12-D poses in the APR frame; every prediction is reshaped to 3x4, its rotation
+projected onto SO(3) by SVD, optionally refined (``refine`` steps of direct feature matching against the
+run's NeRF-H) and converted to the raw frame with the run's ``normalization.raw_from_apr``. Errors are
+then measured against the raw ground truth (metres, degrees).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dfnet.atomic import atomic_write_json
+from dfnet.data.frames import Frames, load_frames
+from dfnet.data.loading import load_scene
+from dfnet.data.normalization import Normalization
+from dfnet.device import pick_device
+from dfnet.errors import ConfigError
+from dfnet.evaluation.export import export_predictions
+from dfnet.evaluation.metrics import summarize_errors
+from dfnet.geometry import matrix_from_pose12, pose_errors, project_to_so3
+from dfnet.training.apr_views import apply_split_rule
+from dfnet.training.runstate import read_run_config
+
+log = logging.getLogger(__name__)
+
+OUTDOOR_FORMATS = ("cambridge", "cambridge_dsac", "dsacstar")
+
+
+@dataclass(frozen=True)
+class Predictions:
+    """A split's predicted and ground-truth poses, raw metric frame (OpenCV camera axes).
+
+    Shape: world_from_cam (n, 3, 4), gt (n, 3, 4) float64; loss (n,) when refined.
+    """
+
+    names: tuple[str, ...]
+    world_from_cam: np.ndarray
+    gt: np.ndarray
+    ms_per_image: float
+    """Inference time per image (network forward, plus refinement when asked), milliseconds."""
+    loss: np.ndarray | None = None
+    """Per-frame matching loss after refinement (None without refinement)."""
+    outdoor: bool = False
+    """Whether the dataset is outdoor (Cambridge-style thresholds are added)."""
+
+
+def _run_settings(run: Path) -> tuple[dict, str, tuple[int, int], str, str | None]:
+    cfg = read_run_config(run)
+    if cfg.get("stage") not in ("dfnet", "finetune"):
+        raise ConfigError(f"{run}: expected a DFNet or DFNet_dm run, found a {cfg.get('stage')!r} run")
+    from dfnet.training.finetune import dfnet_input_hw
+
+    hw = dfnet_input_hw(run, cfg)
+    inner = cfg.get("config", {})
+    dfnet_inner = cfg.get("dfnet", {}).get("config", {}) if isinstance(cfg.get("dfnet"), dict) else {}
+    rule = inner.get("split_rule") or dfnet_inner.get("split_rule") or "files"
+    nerf = cfg.get("nerf") or cfg.get("nerf_run") or (cfg.get("dfnet") or {}).get("nerf")
+    if not cfg.get("data"):
+        raise ConfigError(f"{run}/config.json: no 'data' entry (the dataset the run was trained on)")
+    return cfg, cfg["data"], hw, rule, nerf
+
+
+def _timed(fn, device: torch.device):
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    t0 = time.perf_counter()
+    out = fn()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return out, time.perf_counter() - t0
+
+
+def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int):
+    from dfnet.models.nerfh import load_nerf
+    from dfnet.training.refine import refine_poses
+
+    if nerf_run is None:
+        raise ConfigError("--refine needs the run's NeRF-H, but its config.json names none")
+    renderer = load_nerf(nerf_run, device)
+    poses, losses = [], []
+    for i in range(0, len(frames), batch):
+        sl = slice(i, i + batch)
+        res = refine_poses(model, renderer, frames.images[sl], apr[sl], frames.intrinsics[sl],
+                           frames.histograms[sl], steps)
+        poses.append(res.world_from_cam_apr.detach())
+        losses.append(res.loss.detach())
+    return torch.cat(poses), torch.cat(losses)
+
+
+def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batch: int = 16,
+                  device: str | torch.device | None = None) -> Predictions:
+    """Predict every frame of ``split`` of the run's dataset with its selected model (``RUN/model.pt``)."""
+    from dfnet.models.dfnet import load_dfnet
+
+    run = Path(run)
+    _, data, hw, rule, nerf = _run_settings(run)
+    dev = pick_device(str(device) if device is not None else None)
+    norm = Normalization.load(run / "normalization.json")
+    scene = apply_split_rule(load_scene(data, normalization=norm), rule)
+    frames = load_frames(scene, split, hw).to(dev)
+    model = load_dfnet(run, dev)
+
+    def forward():
+        with torch.no_grad():
+            return torch.cat([model.predict_pose(frames.images[i:i + batch]) for i in range(0, len(frames), batch)])
+
+    pose12, seconds = _timed(forward, dev)
+    m = matrix_from_pose12(pose12.double())
+    apr = torch.cat([project_to_so3(m[..., :3]), m[..., 3:]], dim=-1)
+    loss = None
+    if refine > 0:
+        (apr, loss_t), t_ref = _timed(lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch), dev)
+        seconds += t_ref
+        apr = apr.double()
+        loss = loss_t.double().cpu().numpy()
+    raw = norm.raw_from_apr(apr.cpu())
+    gt = np.asarray(scene.world_from_cam[frames.indices], dtype=np.float64)
+    return Predictions(names=frames.names, world_from_cam=raw.numpy(), gt=gt,
+                       ms_per_image=1000.0 * seconds / len(frames), loss=loss,
+                       outdoor=scene.format in OUTDOOR_FORMATS)
+
+
+def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, **kw) -> dict:
+    """Errors of ``split`` (metric keys of :func:`summarize_errors` plus ``ms_per_image``, ``split``, ``refine``).
+
+    Writes ``RUN/eval-<split>.json`` and ``RUN/predictions-<split>.txt`` (12col: name + 12 numbers, raw frame).
+    """
+    run = Path(run)
+    p = predict_split(run, split, refine, **kw)
+    t_err, r_err = pose_errors(torch.from_numpy(p.world_from_cam), torch.from_numpy(p.gt))
+    result = {**summarize_errors(t_err.numpy(), r_err.numpy(), outdoor=p.outdoor),
+              "ms_per_image": p.ms_per_image, "split": split, "refine": int(refine)}
+    suffix = split if refine == 0 else f"{split}-refine{refine}"
+    atomic_write_json(run / f"eval-{suffix}.json", result)
+    export_predictions(run / f"predictions-{suffix}.txt", p.names, p.world_from_cam, p.gt, "12col", loss=p.loss,
+                       header=f"dfnet eval {run} --split {split} --refine {refine}: camera-to-world, raw frame")
+    log.info("%s %s: median %.3f m / %.2f deg, mean %.3f m / %.2f deg, n=%d, %.1f ms/image", run, split,
+             result["median_t_m"], result["median_r_deg"], result["mean_t_m"], result["mean_r_deg"], result["n"],
+             result["ms_per_image"])
+    return result

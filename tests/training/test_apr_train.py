@@ -1,0 +1,121 @@
+"""DFNet stage smoke tests: train, checkpoint, exact resume, baseline, evaluation (seconds, CPU)."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+import dfnet.training.apr as apr_mod
+from dfnet.errors import ConfigError
+from dfnet.evaluation.apr import evaluate_run, predict_split
+from dfnet.models.dfnet import load_dfnet
+from dfnet.training.apr import DfnetTrainConfig, train_dfnet
+from dfnet.training.checkpoint import load_checkpoint
+from tests.training.apr_fakes import HW, FloorRenderer, make_floor_scene
+
+TINY = DfnetTrainConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=HW,
+                        render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=2, epochs=2,
+                        val_fraction=0.15, render_batch=16)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny convolutions: one thread is faster, and far faster on a shared, loaded machine."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return make_floor_scene(tmp_path_factory.mktemp("floor"))
+
+
+def _states_equal(a, b):
+    return all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_train_writes_run_and_eval(scene, tmp_path):
+    r = FloorRenderer()
+    run = train_dfnet(scene, None, tmp_path / "run", TINY, renderer=r, progress=False)
+    for f in ("config.json", "normalization.json", "checkpoint.pt", "model.pt", "metrics.json", "pairs.pt",
+              "split.json"):
+        assert (run / f).is_file(), f
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["epochs"] == 2 and metrics["stop_reason"] == "epochs"
+    assert metrics["n_val"] == 2 and metrics["n_train"] == 14 and metrics["steps"] == 2 * (14 // 4)
+    split = json.loads((run / "split.json").read_text())
+    assert not set(split["val"]) & set(split["train"]) and all(n.startswith("seq-01") for n in split["val"])
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["stage"] == "dfnet" and cfg["config"]["input_hw"] == list(HW)
+    # pairs rendered once (14 frames in one call), RVS at epoch 0 only (rvs_every=2, 2 epochs)
+    assert r.calls == 2
+    model = load_dfnet(run, "cpu")
+    assert model.arch.width_mult == 0.125
+    res = evaluate_run(run, "test")
+    assert res["n"] == 6 and set(res) >= {"median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc",
+                                          "ms_per_image"}
+    assert (run / "eval-test.json").is_file()
+    lines = [ln for ln in (run / "predictions-test.txt").read_text().splitlines() if not ln.startswith("#")]
+    assert len(lines) == 6 and len(lines[0].split()) == 13
+    p = predict_split(run, "test")
+    rot = p.world_from_cam[:, :, :3]
+    assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-6)  # projected onto SO(3)
+    with pytest.raises(ConfigError, match="resume"):
+        train_dfnet(scene, None, run, TINY, renderer=r, progress=False)
+
+
+def test_resume_continues_exactly(scene, tmp_path):
+    cfg3 = replace(TINY, epochs=3)
+    straight = train_dfnet(scene, None, tmp_path / "a", cfg3, renderer=FloorRenderer(), progress=False)
+    half = train_dfnet(scene, None, tmp_path / "b", replace(TINY, epochs=1), renderer=FloorRenderer(),
+                       progress=False)
+    train_dfnet(scene, None, half, cfg3, resume=True, renderer=FloorRenderer(), progress=False)
+    a = load_checkpoint(straight / "checkpoint.pt")
+    b = load_checkpoint(half / "checkpoint.pt")
+    assert a["loop"]["steps"] == b["loop"]["steps"] == 9
+    assert _states_equal(a["model"], b["model"])
+
+
+def test_interrupt_mid_epoch_then_resume(scene, tmp_path, monkeypatch):
+    class StopAfter:
+        """Pretends SIGINT arrives after 4 steps (mid-epoch: 3 steps per epoch)."""
+
+        def __init__(self):
+            self.n = 0
+
+        @property
+        def requested(self):
+            self.n += 1
+            return self.n > 4
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return None
+
+    straight = train_dfnet(scene, None, tmp_path / "a", TINY, renderer=FloorRenderer(), progress=False)
+    monkeypatch.setattr(apr_mod, "StopRequest", StopAfter)
+    cut = train_dfnet(scene, None, tmp_path / "b", TINY, renderer=FloorRenderer(), progress=False)
+    ck = load_checkpoint(cut / "checkpoint.pt")
+    assert (ck["loop"]["epoch"], ck["loop"]["batch"]) == (1, 1)  # the 5th check is in epoch 1
+    assert json.loads((cut / "metrics.json").read_text())["stop_reason"] == "interrupted"
+    monkeypatch.undo()
+    train_dfnet(scene, None, cut, TINY, resume=True, renderer=FloorRenderer(), progress=False)
+    final = load_checkpoint(cut / "checkpoint.pt")
+    assert final["loop"]["steps"] == 6
+    assert _states_equal(load_checkpoint(straight / "checkpoint.pt")["model"], final["model"])
+
+
+def test_baseline_needs_no_nerf_and_options_are_checked(scene, tmp_path):
+    base = replace(TINY, triplet="none", rvs=False, render_pairs=False, epochs=1)
+    run = train_dfnet(scene, None, tmp_path / "base", base, progress=False)
+    assert (run / "model.pt").is_file() and not (run / "pairs.pt").exists()
+    with pytest.raises(ConfigError, match="rendered pairs"):
+        train_dfnet(scene, None, tmp_path / "bad", replace(base, triplet="mining"), progress=False)
+    with pytest.raises(ConfigError, match="NeRF-H run"):
+        train_dfnet(scene, None, tmp_path / "bad2", TINY, progress=False)
