@@ -23,17 +23,10 @@ from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 from dfnet.geometry import quaternion_from_matrix
 from dfnet.training.finetune import dfnet_input_hw
-from dfnet.training.matching import MatchingConfig
-from dfnet.training.refine import RefineConfig, RefineResult, orthonormal_pose, refine_poses
+from dfnet.training.refine import RefineConfig, RefineResult, orthonormal_pose, refine_config_for_run, refine_poses
 from dfnet.training.runstate import read_run_config
 
 log = logging.getLogger(__name__)
-
-REFINE_LR_ROT = 0.01
-"""Default rotation learning rate of test-time refinement (radians per Adam step)."""
-REFINE_LR_TRANS = 0.01
-"""Default translation learning rate (APR metres per Adam step)."""
-
 
 def _find(cfg: dict, *keys: str):
     for d in (cfg, cfg.get("config", {})):
@@ -41,18 +34,6 @@ def _find(cfg: dict, *keys: str):
             if d.get(k) is not None:
                 return d[k]
     return None
-
-
-def matching_for_run(cfg: dict, hw: tuple[int, int]) -> MatchingConfig:
-    """The matching a run refines with: a DFNet_dm run's own, else L_dm on the finest level at the
-    DFNet run's render size (its ``render_hw`` relative to ``input_hw``; paper 1/4)."""
-    c = cfg.get("config", {})
-    if cfg.get("stage") == "finetune":
-        return MatchingConfig(matching=c["matching"], cosine=c["cosine"], levels=tuple(c["levels"]),
-                              render_scale=float(c["render_scale"]))
-    render_hw = _find(cfg, "render_hw")
-    scale = float(render_hw[0]) / hw[0] if render_hw else 0.25
-    return MatchingConfig(render_scale=scale)
 
 
 @dataclass(frozen=True)
@@ -100,8 +81,7 @@ class RunLocalizer:
         self.model.requires_grad_(False)
         self._nerf_run = nerf_run
         self._renderer = None
-        self.refine_config = refine_config or RefineConfig(lr_rot=REFINE_LR_ROT, lr_trans=REFINE_LR_TRANS,
-                                                           matching=matching_for_run(self.cfg, self.hw))
+        self.refine_config = refine_config or refine_config_for_run(self.cfg, self.hw)
 
     @property
     def nerf_run(self) -> Path | None:

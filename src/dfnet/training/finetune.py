@@ -259,7 +259,7 @@ def finetune(
         log.info("%s: resuming at step %d (epoch %d)", out, state["step"], state["epoch"])
     out.mkdir(parents=True, exist_ok=True)
     extra = {"data": dfnet_cfg.get("data"), "protocol": config.protocol, "dfnet_run": str(dfnet_run),
-             "nerf_run": str(nerf_run), "unlabeled": data.describe(), "dfnet": dfnet_cfg,
+             "nerf_run": str(nerf_run), "nerf": str(nerf_run), "unlabeled": data.describe(), "dfnet": dfnet_cfg,
              "input_hw": list(train_f.hw)}
     write_run_config(out, "finetune", asdict(config), **extra)
     shutil.copyfile(dfnet_run / "normalization.json", out / "normalization.json")

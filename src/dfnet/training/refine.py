@@ -51,6 +51,19 @@ class RefineResult:
     """(B,) matching loss at the (SVD-projected) starting poses."""
 
 
+def refine_config_for_run(cfg: dict, hw: tuple[int, int]) -> RefineConfig:
+    """The refinement a run's ``config.json`` implies: a DFNet_dm run refines with its own matching; a
+    DFNet run with L_dm on the finest level at its own render size (``render_hw`` / ``input_hw``)."""
+    c = cfg.get("config", {})
+    if cfg.get("stage") == "finetune":
+        mc = MatchingConfig(matching=c["matching"], cosine=c["cosine"], levels=tuple(c["levels"]),
+                            render_scale=float(c["render_scale"]))
+    else:
+        render_hw = c.get("render_hw")
+        mc = MatchingConfig(render_scale=float(render_hw[0]) / hw[0] if render_hw else 0.25)
+    return RefineConfig(matching=mc)
+
+
 def orthonormal_pose(world_from_cam: Tensor) -> Tensor:
     """The pose with its rotation projected onto SO(3). (B, 3, 4) -> (B, 3, 4)."""
     return torch.cat([project_to_so3(world_from_cam[..., :3]), world_from_cam[..., 3:]], dim=-1)
