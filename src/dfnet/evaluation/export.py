@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dfnet.errors import ConfigError
 from dfnet.evaluation.posefiles import PoseFormat, write_poses
 from dfnet.geometry import pose_errors
 
@@ -59,7 +60,10 @@ def export_poses(
 
     Returns the written paths (predictions first).
     """
-    from dfnet.evaluation.apr import predict_split  # the DFNet stage; imported lazily
+    try:
+        from dfnet.evaluation.apr import predict_split  # the DFNet stage; imported lazily
+    except ImportError as e:
+        raise ConfigError(f"cannot export {run}: the DFNet evaluation module is not available ({e})") from e
 
     p = predict_split(Path(run), split, refine=refine)
     gt = np.asarray(p.gt, dtype=np.float64)

@@ -109,16 +109,20 @@ def _rows(path: Path) -> list[tuple[int, list[str]]]:
     return rows
 
 
-def _quat_pose(q_wxyz: list[float], t: list[float], path: Path, line: int, *, world_to_cam: bool) -> np.ndarray:
-    q = np.asarray(q_wxyz, dtype=np.float64)
-    norm = float(np.linalg.norm(q))
-    if norm < 1e-8:
+def _check_quat(q_wxyz: list[float], path: Path, line: int) -> None:
+    if sum(v * v for v in q_wxyz) < 1e-16:
         raise DataError(path, f"quaternion has zero norm: {q_wxyz}", line=line)
-    r = matrix_from_quaternion(torch.from_numpy(q / norm)).numpy()
+
+
+def _quat_poses(q_wxyz: list[list[float]], t: list[list[float]], *, world_to_cam: bool) -> np.ndarray:
+    """(n, 3, 4) camera-to-world from scalar-first quaternions and translations (batched)."""
+    q = torch.tensor(q_wxyz, dtype=torch.float64)
+    r = matrix_from_quaternion(q).numpy()
     tv = np.asarray(t, dtype=np.float64)
     if world_to_cam:  # cam_from_world [R|t] -> world_from_cam [R^T | -R^T t]
-        r, tv = r.T, -r.T @ tv
-    return np.concatenate([r, tv[:, None]], axis=1)
+        r = r.transpose(0, 2, 1)
+        tv = -np.einsum("nij,nj->ni", r, tv)
+    return np.concatenate([r, tv[:, :, None]], axis=2)
 
 
 def _read_12col(path: Path) -> PoseFile:
@@ -142,23 +146,26 @@ def _read_12col(path: Path) -> PoseFile:
 
 
 def _read_tum(path: Path) -> PoseFile:
-    poses, keys = [], []
+    quats, trans, keys = [], [], []
     for line, tok in _rows(path):
         if len(tok) != 8:
             raise DataError(path, f"expected 8 fields 't tx ty tz qx qy qz qw', found {len(tok)}", line=line)
         vals = _floats(tok[1:], path, line, "7 numbers 'tx ty tz qx qy qz qw'")
         _finite(vals, path, line, "pose entries")
-        t, (qx, qy, qz, qw) = vals[:3], vals[3:]
-        poses.append(_quat_pose([qw, qx, qy, qz], t, path, line, world_to_cam=False))
+        qx, qy, qz, qw = vals[3:]
+        _check_quat([qw, qx, qy, qz], path, line)
+        quats.append([qw, qx, qy, qz])
+        trans.append(vals[:3])
         keys.append(tok[0])
     numeric = all(_is_number(k) for k in keys)
     if numeric:
         keys = [f"{float(k):.6f}" for k in keys]
-    return PoseFile(path, "tum", np.stack(poses), tuple(keys), numeric_names=numeric)
+    poses = _quat_poses(quats, trans, world_to_cam=False)
+    return PoseFile(path, "tum", poses, tuple(keys), numeric_names=numeric)
 
 
 def _read_w2c(path: Path, fmt: str) -> PoseFile:
-    poses, names, extras = [], [], {}
+    quats, trans, names = [], [], []
     spec = ("name qw qx qy qz tx ty tz rot_err_deg tr_err_m inliers" if fmt == "ace"
             else "name qw qx qy qz tx ty tz [confidence]")
     allowed = (11,) if fmt == "ace" else (8, 9)
@@ -170,13 +177,16 @@ def _read_w2c(path: Path, fmt: str) -> PoseFile:
                             line=line)
         vals = _floats(tok[1:], path, line, f"numbers after the name in '{spec}'")
         _finite(vals[:7], path, line, "pose entries")
-        poses.append(_quat_pose(vals[:4], vals[4:7], path, line, world_to_cam=True))
+        _check_quat(vals[:4], path, line)
+        quats.append(vals[:4])
+        trans.append(vals[4:7])
         names.append(tok[0])
         rest = vals[7:] + [math.nan] * (len(cols) - len(vals[7:]))
         for c, v in zip(cols, rest, strict=True):
             got[c].append(v)
     extras = {c: np.asarray(v, dtype=np.float64) for c, v in got.items()}
-    return PoseFile(path, fmt, np.stack(poses), tuple(names), extras=extras)
+    poses = _quat_poses(quats, trans, world_to_cam=True)
+    return PoseFile(path, fmt, poses, tuple(names), extras=extras)
 
 
 def read_poses(path: str | Path, format: PoseFormat = "12col") -> PoseFile:
