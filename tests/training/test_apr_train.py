@@ -119,3 +119,18 @@ def test_baseline_needs_no_nerf_and_options_are_checked(scene, tmp_path):
         train_dfnet(scene, None, tmp_path / "bad", replace(base, triplet="mining"), progress=False)
     with pytest.raises(ConfigError, match="NeRF-H run"):
         train_dfnet(scene, None, tmp_path / "bad2", TINY, progress=False)
+
+
+def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
+    from dfnet.cli.main import main
+
+    run = tmp_path / "cli"
+    assert main(["train", str(scene), "--out", str(run), "--preset", "synthetic", "--epochs", "1", "--no-rvs",
+                 "--no-render-pairs", "--triplet", "none", "--no-progress"]) == 0
+    cfg = json.loads((run / "config.json").read_text())["config"]
+    assert cfg["minutes"] is None and cfg["epochs"] == 1 and cfg["width_mult"] == 0.25
+    assert main(["eval", str(run), "--json"]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{"):])
+    assert result["n"] == 6 and result["split"] == "test"
+    assert main(["train", str(scene), "--out", str(tmp_path / "x"), "--preset", "synthetic", "--epochs", "1"]) == 2

@@ -115,7 +115,7 @@ def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, c
 
 def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
                 config: DfnetTrainConfig = PRESETS["7scenes"], resume: bool = False, *,
-                renderer=None, progress: bool = True) -> Path:
+                renderer=None, device: str | torch.device | None = None, progress: bool = True) -> Path:
     """Train DFNet (or the baseline) on ``data``'s training split; returns the run folder ``out``.
 
     ``renderer`` overrides ``load_nerf(nerf_run)`` (tests); ``nerf_run`` may be None when neither render
@@ -125,7 +125,7 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     out = Path(out)
     cfg = _resolve_config(out, config, resume)
     cfg.validate()
-    device = pick_device()
+    device = pick_device(None if device is None else str(device))
     renderer, norm = _renderer_and_normalization(nerf_run, renderer, device, cfg.render_pairs or cfg.rvs)
     scene = apply_split_rule(load_scene(data, normalization=norm), cfg.split_rule)
     frames = load_frames(scene, "train", cfg.input_hw)

@@ -1,0 +1,103 @@
+"""``dfnet train`` (DFNet and the PoseNet-style baseline) and ``dfnet eval`` (pose errors of a run)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from dfnet.cli.args import arg
+from dfnet.cli.main import Command
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    data: Path = arg(help="dataset folder (any supported layout)", positional=True)
+    out: Path = arg(help="output run folder")
+    nerf: Path | None = arg(None, help="NeRF-H run to render pairs and RVS views with (not needed by the baseline)")
+    preset: Literal["auto", "7scenes", "cambridge", "synthetic"] = arg(
+        "auto", help="starting settings: auto = synthetic for a 'dfnet make-scene' folder, cambridge for "
+                     "Cambridge layouts, else 7scenes (then the flags below)")
+    backbone: Literal["vgg16", "efficientnet_b0"] | None = arg(None, help="backbone network")
+    weights: str | None = arg(None, help="initial weights: imagenet, random or a local state-dict file")
+    triplet: Literal["mining", "plain", "mse", "none"] | None = arg(
+        None, help="feature loss: in-triplet mining (eq. 4-5), plain triplet (eq. 3), mse (collapse ablation), none")
+    triplet_distance: Literal["paper", "official"] | None = arg(None, help="triplet distance (dfnet.training.losses)")
+    rvs: bool | None = arg(None, help="random view synthesis")
+    render_pairs: bool | None = arg(None, help="train on NeRF-H renders at the training poses too")
+    minutes: float | None = arg(None, help="wall-clock budget in minutes, rendering included (across resumes)")
+    epochs: int | None = arg(None, help="maximum epochs")
+    batch_size: int | None = arg(None, help="frames per batch")
+    lr: float | None = arg(None, help="Adam learning rate")
+    split_rule: Literal["files", "even-odd"] | None = arg(
+        None, help="train/test split: the dataset's split files, or even frames train / odd frames test")
+    seed: int | None = arg(None, help="random seed")
+    resume: bool = arg(False, help="continue the run in --out exactly from its checkpoint.pt")
+    device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
+    progress: bool = arg(True, help="show a progress bar")
+
+
+def _auto_preset(data: Path) -> str:
+    from dfnet.data.loading import detect_format
+
+    if (data / "scene.json").is_file():
+        return "synthetic"
+    return "cambridge" if detect_format(data) in ("cambridge", "dsacstar") else "7scenes"
+
+
+def run_train(o: TrainOptions) -> int:
+    import dataclasses
+
+    from dfnet.training.apr import train_dfnet
+    from dfnet.training.apr_config import preset
+
+    name = _auto_preset(o.data) if o.preset == "auto" else o.preset
+    keys = ("backbone", "weights", "triplet", "triplet_distance", "rvs", "render_pairs", "epochs", "batch_size",
+            "lr", "split_rule", "seed")
+    cfg = preset(name, **{k: getattr(o, k) for k in keys if getattr(o, k) is not None})
+    if o.minutes is not None:
+        cfg = dataclasses.replace(cfg, minutes=o.minutes)
+    elif o.epochs is not None:  # an explicit epoch budget replaces the preset's time budget
+        cfg = dataclasses.replace(cfg, minutes=None)
+    out = train_dfnet(o.data, o.nerf, o.out, cfg, resume=o.resume, device=o.device,
+                      progress=o.progress)
+    m = json.loads((out / "metrics.json").read_text())
+    print(f"{out}: preset {name}, stopped ({m['stop_reason']}) after {m['epochs']} epochs / {m['steps']} steps in "
+          f"{m['elapsed_s']:.1f} s ({m['render_s']:.1f} s rendering); best validation loss {m['best_val_loss']:.5f} "
+          f"at epoch {m['best_epoch']}")
+    return 0
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    run: Path = arg(help="a DFNet or DFNet_dm run folder", positional=True)
+    split: str = arg("test", help="split of the run's dataset to evaluate")
+    json: bool = arg(False, help="print the result as JSON")
+    refine: int = arg(0, help="test-time refinement steps per image (direct feature matching against NeRF-H)")
+    device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
+
+
+def format_result(run: Path, r: dict) -> str:
+    acc = ", ".join(f"{k} {100 * v:.1f}%" for k, v in r["acc"].items())
+    return (f"{run} [{r['split']}, n={r['n']}, refine {r['refine']}]\n"
+            f"  median {r['median_t_m']:.4f} m, {r['median_r_deg']:.3f} deg\n"
+            f"  mean   {r['mean_t_m']:.4f} m, {r['mean_r_deg']:.3f} deg\n"
+            f"  within {acc}\n"
+            f"  {r['ms_per_image']:.2f} ms per image")
+
+
+def run_eval(o: EvalOptions) -> int:
+    from dfnet.evaluation.apr import evaluate_run
+
+    r = evaluate_run(o.run, o.split, o.refine, device=o.device)
+    print(json.dumps(r, indent=2) if o.json else format_result(o.run, r))
+    return 0
+
+
+COMMANDS = [
+    Command(path=("train",), options=TrainOptions, run=run_train,
+            help="train DFNet (or, with --triplet none --no-rvs --no-render-pairs, the PoseNet-style baseline)"),
+    Command(path=("eval",), options=EvalOptions, run=run_eval,
+            help="pose errors of a DFNet run on a split (writes RUN/eval-<split>.json, RUN/predictions-<split>.txt)"),
+]
