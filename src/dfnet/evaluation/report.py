@@ -101,10 +101,10 @@ def collect_results(run: RunInfo, split: str) -> list[MethodResult]:
             continue
         label = run.label
         refine = metrics.get("refine")
-        if suffix:
-            label += f" + {suffix.strip('-_')}"
-        elif isinstance(refine, int) and refine > 0:
+        if isinstance(refine, int) and refine > 0:
             label += f" + {refine}-step refinement"
+        elif suffix:
+            label += f" + {suffix.strip('-_')}"
         pred = run.path / f"predictions-{split}{suffix}.txt"
         rows.append(MethodResult(label, run, metrics, pred if pred.is_file() else None))
     return rows
@@ -136,23 +136,29 @@ def results_table(results: Sequence[MethodResult]) -> tuple[list[str], list[list
     return header, rows
 
 
-def _scene_ground_truth(run: RunInfo, split: str) -> PoseFile:
+def _scene_ground_truth(run: RunInfo, names: Sequence[str] | None) -> PoseFile:
     from dfnet.data.loading import load_scene  # data layer; only needed when the run has no gt file
 
     data = run.config.get("data")
     if not data:
         raise ValueError(f"{run.path}/config.json names no dataset ('data')")
+    if names is None:
+        raise ValueError("the predictions have no image names to look up in the dataset")
     scene = load_scene(data, skip_missing=True)
-    idx = scene.split(split)
-    return PoseFile(Path(data), "scene", np.asarray(scene.world_from_cam)[idx], tuple(scene.names[i] for i in idx))
+    index = {n: i for i, n in enumerate(scene.names)}
+    absent = [n for n in names if n not in index]
+    if absent:
+        raise ValueError(f"{len(absent)} predicted frames are not in the dataset {data} (e.g. {absent[0]})")
+    idx = [index[n] for n in names]
+    return PoseFile(Path(data), "scene", np.asarray(scene.world_from_cam)[idx], tuple(names))
 
 
-def ground_truth(run: RunInfo, split: str) -> PoseFile:
-    """``RUN/gt-<split>.txt`` (12col) when present, else the split of the run's dataset (raw frame)."""
+def ground_truth(run: RunInfo, split: str, names: Sequence[str] | None = None) -> PoseFile:
+    """``RUN/gt-<split>.txt`` (12col) when present, else the frames ``names`` of the run's dataset (raw frame)."""
     gt_file = run.path / f"gt-{split}.txt"
     if gt_file.is_file():
         return read_poses(gt_file, "12col")
-    return _scene_ground_truth(run, split)
+    return _scene_ground_truth(run, names)
 
 
 def _pose_figures(rep: Report, results: Sequence[MethodResult], split: str, figs: Path) -> None:
@@ -162,8 +168,8 @@ def _pose_figures(rep: Report, results: Sequence[MethodResult], split: str, figs
             rep.missing.append(f"{r.label}: no predictions-{split}.txt in {r.run.path} (trajectory and CDF figures)")
             continue
         try:
-            gt = ground_truth(r.run, split)
-            m = match_pose_files(read_poses(r.predictions, "12col"), gt)
+            pf = read_poses(r.predictions, "12col")
+            m = match_pose_files(pf, ground_truth(r.run, split, pf.names))
         except Exception as e:  # noqa: BLE001 - a report lists what it cannot draw
             rep.missing.append(f"{r.label}: cannot match predictions to the ground truth: {e}")
             continue

@@ -58,8 +58,8 @@ def _pick_runs(infos):
         (i for i in infos if i.stage in ("dfnet", "finetune")), None)
     if nerf is None:  # the NeRF-H a DFNet or DFNet_dm run was trained against
         for i in infos:
-            ref = i.config.get("nerf_run") or (i.config.get("config") or {}).get("nerf_run")
-            if isinstance(ref, str) and Path(ref).is_dir():
+            ref = i.config.get("nerf") or i.config.get("nerf_run") or (i.config.get("dfnet") or {}).get("nerf")
+            if isinstance(ref, str) and (Path(ref) / "config.json").is_file():
                 nerf = read_run(ref)
                 break
     finetune = next((i for i in infos if i.stage == "finetune"), None)
@@ -77,6 +77,12 @@ def _frames(run, split: str, hw, short_side: int):
     norm_file = run.path / "normalization.json"
     norm = Normalization.load(norm_file) if norm_file.is_file() else None
     scene = load_scene(data, normalization=norm, skip_missing=True)
+    rule = (run.config.get("config") or {}).get("split_rule") or ((run.config.get("dfnet") or {}).get("config")
+                                                                   or {}).get("split_rule")
+    if rule and rule != "files":
+        from dfnet.training.apr_views import apply_split_rule
+
+        scene = apply_split_rule(scene, rule)
     return load_frames(scene, split, hw or short_side)
 
 
