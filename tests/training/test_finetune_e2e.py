@@ -1,5 +1,6 @@
 """Seconds-long smoke test: fine-tune a tiny DFNet run against an analytic renderer, resume, localize a PNG."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError
 from dfnet.models.dfnet import load_dfnet, model_payload
 from dfnet.training.checkpoint import save_checkpoint
-from dfnet.training.finetune import FinetuneConfig, finetune
+from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
 from dfnet.training.runstate import read_run_config, write_run_config
 from tests.training.dm_fakes import PlaneRenderer, look_down
 from tests.training.test_finetune_step import _tiny_dfnet
@@ -60,23 +61,25 @@ def runs(tmp_path, monkeypatch):
 def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     data, dfnet_run, nerf_run = runs
     out = tmp_path / "dm"
-    cfg = FinetuneConfig(epochs=1, lr=1e-4, holdout_every=3)
+    cfg = dataclasses.replace(PRESETS["quick"], minutes=None, epochs=1, lr=1e-4)
     assert finetune(dfnet_run, nerf_run, data, out, cfg) == out
     saved = read_run_config(out, "finetune")
     assert saved["protocol"] == "clean" and saved["config"]["render_scale"] == 0.5
     assert saved["unlabeled"]["split"] == "unlabeled" and saved["input_hw"] == list(HW)
     metrics = json.loads((out / "metrics.json").read_text())
-    # 5 unlabeled frames: positions 0 and 3 held out, 3 trained on; one epoch = 3 steps
+    # 5 unlabeled frames: positions 0 and 4 held out, 3 trained on; one epoch = 3 steps
     assert metrics["steps"] == 3 and metrics["unlabeled"]["n_holdout"] == 2
     assert metrics["protocol"] == "clean" and metrics["best_holdout_loss"] <= metrics["initial_holdout_loss"]
     assert (out / "normalization.json").read_text() == (dfnet_run / "normalization.json").read_text()
     model = load_dfnet(out)  # loadable like a DFNet run
     assert model.pose_head.weight.shape == (12, 32)
 
-    finetune(dfnet_run, nerf_run, data, out, FinetuneConfig(epochs=2, lr=1e-4, holdout_every=3), resume=True)
+    common = [str(dfnet_run), "--nerf", str(nerf_run), "--unlabeled", str(data), "--out", str(out),
+              "--preset", "quick", "--epochs", "2", "--resume", "--no-progress"]
+    assert main(["finetune", *common, "--lr", "1e-4"]) == 0
+    assert "6 steps, protocol clean" in capsys.readouterr().out
     assert json.loads((out / "metrics.json").read_text())["steps"] == 6
-    with pytest.raises(ConfigError):  # changed options cannot resume
-        finetune(dfnet_run, nerf_run, data, out, FinetuneConfig(epochs=3, lr=1e-3, holdout_every=3), resume=True)
+    assert main(["finetune", *common, "--lr", "1e-3"]) == 2  # changed options cannot resume
     with pytest.raises(ConfigError):  # clean never trains on the evaluated split
         finetune(dfnet_run, nerf_run, f"{data}:test", tmp_path / "x", cfg)
 

@@ -1,0 +1,251 @@
+"""Direct feature matching benchmark on the synthetic scene (CPU preset).
+
+Run: ``.venv/bin/python -m bench.dm [--work bench-out/dm] [--minutes 1.5]`` (reuse runs with ``--nerf``,
+``--nerf-frame``, ``--dfnet``; ``--quick`` for a short smoke run). Stages whose output folder exists
+are reused, so an interrupted run continues. Writes the ``dm`` section of docs/benchmarks.md,
+docs/bench-dm.json and docs/dm_offset_curve.png.
+
+1. L_dm against pose offset (paper fig. 5) for the feature loss (both cosine forms) and the photometric
+   loss, under exposure changes of the query.
+2. Table 4(b) rows at equal fine-tuning budget (clean protocol: the unlabeled sequence, never the test
+   one): DFNet; + DFM (frame-code NeRF-W); + DFM (NeRF-H); photometric + NeRF-H; and the cosine forms.
+3. Table 6(a) rows: feature levels F, F+M, F+M+C.
+4. Test-time refinement: ``--refine N`` gains (median error before/after, ms per image) and the
+   learning rates picked by measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from bench._report import ROOT, machine, write_section
+from bench.dm_curves import monotone_prefix, offset_losses, plot_curves
+from dfnet.data.frames import load_frames
+from dfnet.data.loading import load_scene
+from dfnet.evaluation.localize import RunLocalizer
+from dfnet.evaluation.metrics import summarize_errors
+from dfnet.geometry import pose_errors
+from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
+from dfnet.training.refine import RefineConfig
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def ensure_scene(work: Path, quick: bool) -> Path:
+    from dfnet.data.synthetic import make_scene
+
+    out = work / "scene"
+    if not (out / "TestSplit.txt").exists():
+        log("making the synthetic scene")
+        kw = {"n_train": 60, "n_test": 30, "n_unlabeled": 30} if quick else {}
+        make_scene(out, overwrite=True, **kw)
+    return out
+
+
+def ensure_nerf(scene: Path, out: Path, appearance: str, minutes: float) -> Path:
+    from dfnet.training.nerf import PRESETS as NERF_PRESETS
+    from dfnet.training.nerf import train_nerf
+
+    if not (out / "model.pt").exists():
+        log(f"training NeRF ({appearance}) for {minutes} min")
+        cfg = dataclasses.replace(NERF_PRESETS["synthetic"], appearance=appearance, minutes=minutes)
+        train_nerf(scene, out, cfg)
+    return out
+
+
+def ensure_dfnet(scene: Path, nerf: Path, out: Path, minutes: float) -> Path:
+    from dfnet.training.apr import train_dfnet
+    from dfnet.training.apr_config import PRESETS as APR_PRESETS
+
+    if not (out / "model.pt").exists():
+        log(f"training DFNet for {minutes} min")
+        train_dfnet(scene, nerf, out, dataclasses.replace(APR_PRESETS["synthetic"], minutes=minutes), progress=False)
+    return out
+
+
+def errors_on(run: Path, scene: Path, split: str) -> dict:
+    """Median/mean errors of a run's network on a split (APR frame = metric frame up to a rigid map)."""
+    loc = RunLocalizer(run)
+    frames = load_frames(load_scene(scene, normalization=loc.normalization), split, loc.hw).to(loc.device)
+    pred = torch.cat([loc.predict_apr(frames.images[i:i + 32]) for i in range(0, len(frames), 32)])
+    t, r = pose_errors(pred.cpu(), frames.world_from_cam.cpu())
+    s = summarize_errors(t.numpy(), r.numpy())
+    return {k: s[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "n")}
+
+
+def run_finetune(name: str, dfnet: Path, nerf: Path, scene: Path, work: Path, cfg: FinetuneConfig) -> dict:
+    out = work / f"dm-{name}"
+    if not (out / "metrics.json").exists():
+        log(f"fine-tuning {name}")
+        if out.exists():
+            finetune(dfnet, nerf, scene, out, cfg, resume=(out / "checkpoint.pt").exists())
+        else:
+            finetune(dfnet, nerf, scene, out, cfg)
+    m = json.loads((out / "metrics.json").read_text())
+    return {"run": str(out), "steps": m["steps"], "holdout_loss": [m["initial_holdout_loss"], m["best_holdout_loss"]],
+            "best_step": m["best_step"], "test": errors_on(out, scene, "test"),
+            "unlabeled": errors_on(out, scene, "unlabeled")}
+
+
+def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], cfgs: dict[str, RefineConfig]) -> dict:
+    """Median error before/after ``N`` refinement steps on the first test frames, and ms per image."""
+    loc = RunLocalizer(run)
+    frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
+    idx = torch.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().long()
+    images, gt, k, hist = frames.images[idx], frames.world_from_cam[idx], frames.intrinsics[idx], frames.histograms[idx]
+    init = loc.predict_apr(images)
+    t0, r0 = pose_errors(init.cpu(), gt.cpu())
+    res: dict = {"n_frames": len(idx), "before": {"median_t_m": float(t0.median()), "median_r_deg": float(r0.median())},
+                 "runs": []}
+    for cname, rc in cfgs.items():
+        loc.refine_config = dataclasses.replace(rc, matching=loc.refine_config.matching)
+        for n in steps:
+            t_start = time.perf_counter()
+            out = loc.refine(images, init, k, hist, n)
+            ms = (time.perf_counter() - t_start) * 1000 / len(idx)
+            t, r = pose_errors(out.world_from_cam_apr.cpu(), gt.cpu())
+            res["runs"].append({"config": cname, "lr_rot": rc.lr_rot, "lr_trans": rc.lr_trans, "steps": n,
+                                "median_t_m": float(t.median()), "median_r_deg": float(r.median()),
+                                "loss": [float(out.initial_loss.mean()), float(out.loss.mean())],
+                                "ms_per_image": round(ms, 1)})
+            log(f"refine {run.name} {cname} N={n}: {res['runs'][-1]}")
+    return res
+
+
+def _row(name: str, e: dict) -> str:
+    med = f"{e['median_t_m']:.3f} m / {e['median_r_deg']:.2f}°"
+    return f"| {name} | {med} | {e['mean_t_m']:.3f} m / {e['mean_r_deg']:.2f}° |"
+
+
+def markdown(res: dict, cmd: str) -> str:
+    lines = ["## Direct feature matching (DFNet_dm, refinement, L_dm vs offset)", "",
+             f"Command: `{cmd}`. Machine: {res['machine']}. Synthetic scene, CPU preset, clean protocol "
+             f"(unlabeled = the scene's third sequence; test never trained on). Fine-tuning budget "
+             f"{res['minutes']} min each. {res.get('load_note', '')}", "",
+             "### Table 4(b)-style ablation (test sequence; median and mean)", "",
+             "| method | median | mean |", "|---|---|---|"]
+    lines.append(_row("DFNet", res["dfnet"]["test"]))
+    for key, name in res["ablation_names"].items():
+        if key in res["finetune"]:
+            lines.append(_row(name, res["finetune"][key]["test"]))
+    lines += ["", "Exposure-varied unlabeled frames (what the fine-tuning saw, labels only for this report):", "",
+              "| method | median | mean |", "|---|---|---|", _row("DFNet", res["dfnet"]["unlabeled"])]
+    for key, name in res["ablation_names"].items():
+        if key in res["finetune"]:
+            lines.append(_row(name, res["finetune"][key]["unlabeled"]))
+    lines += ["", "### Table 6(a)-style feature levels (test)", "", "| levels | median | mean |", "|---|---|---|"]
+    for key, name in (("feature", "F"), ("levels01", "F+M"), ("levels012", "F+M+C")):
+        if key in res["finetune"]:
+            lines.append(_row(name, res["finetune"][key]["test"]))
+    ref = res.get("refine", {})
+    for run_name, r in ref.items():
+        lines += ["", f"### Test-time refinement of {run_name} ({r['n_frames']} test frames)", "",
+                  f"Before: median {r['before']['median_t_m']:.3f} m / {r['before']['median_r_deg']:.2f}°.", "",
+                  "| lr_rot / lr_trans | N | median after | loss before -> after | ms / image |",
+                  "|---|---|---|---|---|"]
+        for x in r["runs"]:
+            lines.append(f"| {x['lr_rot']} / {x['lr_trans']} | {x['steps']} | {x['median_t_m']:.3f} m / "
+                         f"{x['median_r_deg']:.2f}° | {x['loss'][0]:.4f} -> {x['loss'][1]:.4f} | {x['ms_per_image']} |")
+    c = res["curves"]
+    lines += ["", "### L_dm against pose offset (paper fig. 5)", "", "![loss vs offset](dm_offset_curve.png)", "",
+              f"Feature loss (per_channel) monotone up to {c['trans_m'][c['mono_upto']]} m and "
+              f"{c['rot_deg'][c['mono_upto']]}° for every exposure: translation {c['monotone']['trans']}, "
+              f"rotation {c['monotone']['rot']}."]
+    return "\n".join(lines)
+
+
+ABLATION = {
+    "feature": "DFNet_dm: + DFM (NeRF-H), per_channel cosine, level F",
+    "nerfw": "+ DFM (frame-code NeRF-W)",
+    "photometric": "photometric + NeRF-H (Direct-PN+U style)",
+    "per_pixel": "+ DFM (NeRF-H), per_pixel cosine",
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=ROOT / "bench-out" / "dm")
+    ap.add_argument("--minutes", type=float, default=1.5, help="fine-tuning budget per variant")
+    ap.add_argument("--nerf", type=Path, help="existing NeRF-H run (histogram appearance)")
+    ap.add_argument("--nerf-frame", type=Path, help="existing frame-code NeRF-W run")
+    ap.add_argument("--dfnet", type=Path, help="existing DFNet run")
+    ap.add_argument("--scene", type=Path, help="existing synthetic scene")
+    ap.add_argument("--nerf-minutes", type=float, default=5.0)
+    ap.add_argument("--dfnet-minutes", type=float, default=2.0)
+    ap.add_argument("--refine-frames", type=int, default=20)
+    ap.add_argument("--skip", nargs="*", default=[], help="finetune variants to skip (e.g. nerfw levels012)")
+    ap.add_argument("--quick", action="store_true", help="tiny budgets (a smoke run, numbers meaningless)")
+    ap.add_argument("--load-note", default="", help="note on machine load, printed with the results")
+    a = ap.parse_args()
+    if a.quick:
+        a.minutes, a.nerf_minutes, a.dfnet_minutes, a.refine_frames = 0.2, 0.5, 0.3, 4
+    work = a.work
+    work.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(0)
+    scene = a.scene or ensure_scene(work, a.quick)
+    nerf = a.nerf or ensure_nerf(scene, work / "nerf-h", "histogram", a.nerf_minutes)
+    dfnet = a.dfnet or ensure_dfnet(scene, nerf, work / "dfnet", a.dfnet_minutes)
+    res: dict = {"machine": machine(), "minutes": a.minutes, "load_note": a.load_note, "ablation_names": ABLATION,
+                 "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
+
+    log("loss-vs-offset curves")
+    loc = RunLocalizer(dfnet, nerf_run=nerf)
+    frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
+    curves = offset_losses(loc.model, loc.renderer, frames, n_frames=4 if a.quick else 12, n_dirs=2 if a.quick else 4,
+                           render_scale=loc.refine_config.matching.render_scale)
+    mono_upto = 3  # 0.1 m and 5 degrees
+    curves["mono_upto"] = mono_upto
+    from bench.dm_curves import EXPOSURES
+
+    curves["monotone"] = {kind: all(monotone_prefix(curves[e]["feature per_channel"][kind], mono_upto)
+                                    for e in EXPOSURES) for kind in ("trans", "rot")}
+    plot_curves(curves, ROOT / "docs" / "dm_offset_curve.png")
+    res["curves"] = curves
+    res["dfnet"] = {"test": errors_on(dfnet, scene, "test"), "unlabeled": errors_on(dfnet, scene, "unlabeled")}
+    log(f"DFNet: {res['dfnet']}")
+
+    base = dataclasses.replace(PRESETS["cpu"], minutes=a.minutes)
+    variants = {
+        "feature": (nerf, base),
+        "photometric": (nerf, dataclasses.replace(base, matching="photometric")),
+        "per_pixel": (nerf, dataclasses.replace(base, cosine="per_pixel")),
+        "levels01": (nerf, dataclasses.replace(base, levels=(0, 1))),
+        "levels012": (nerf, dataclasses.replace(base, levels=(0, 1, 2))),
+    }
+    if "nerfw" not in a.skip:
+        variants["nerfw"] = (a.nerf_frame or ensure_nerf(scene, work / "nerf-w", "frame", a.nerf_minutes), base)
+    res["finetune"] = {}
+    for name, (nerf_run, cfg) in variants.items():
+        if name in a.skip:
+            continue
+        res["finetune"][name] = run_finetune(name, dfnet, nerf_run, scene, work, cfg)
+        log(f"{name}: {res['finetune'][name]['test']}")
+        _save(res, a)
+
+    lrs = {"rot 0.01 / trans 0.01": RefineConfig(lr_rot=0.01, lr_trans=0.01),
+           "rot 0.003 / trans 0.003": RefineConfig(lr_rot=0.003, lr_trans=0.003),
+           "rot 0.01 / trans 0.1 (NeFeS)": RefineConfig(lr_rot=0.01, lr_trans=0.1)}
+    res["refine"] = {"dfnet": refine_gains(dfnet, scene, a.refine_frames, (10, 50), lrs)}
+    if "feature" in res["finetune"]:
+        res["refine"]["dfnet_dm"] = refine_gains(Path(res["finetune"]["feature"]["run"]), scene, a.refine_frames,
+                                                 (10, 50), {"rot 0.01 / trans 0.01": lrs["rot 0.01 / trans 0.01"]})
+    _save(res, a)
+    log("done")
+
+
+def _save(res: dict, a) -> None:
+    cmd = "python -m bench.dm" + (" --quick" if a.quick else f" --minutes {a.minutes}")
+    if "curves" in res and "dfnet" in res:
+        write_section("dm", markdown(res, cmd), res)
+
+
+if __name__ == "__main__":
+    main()
