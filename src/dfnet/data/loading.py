@@ -93,6 +93,7 @@ def load_scene(
     scene = mod.parse(root, intrinsics=intrinsics, trainskip=trainskip, testskip=testskip, skip_missing=skip_missing)
     if len(scene) == 0:
         raise DataError(root, f"no frames found ({name} layout)")
+    _check_values(scene)
     if normalization is not None:
         norm = normalization
     elif dfnet_setup is not None:
@@ -110,6 +111,25 @@ def load_scene(
     log.debug("%s: %s scene, %d frames, splits %s, normalization %s", root, name, len(scene),
               {k: len(v) for k, v in scene.splits.items()}, norm.source)
     return scene.with_normalization(norm)
+
+
+MAX_COORD_M = 1e7
+"""Largest accepted |camera centre coordinate| (metres); beyond it a pose is corrupt, not a place."""
+
+
+def _check_values(scene: Scene) -> None:
+    """Every parser's output: finite poses with plausible centres, finite positive intrinsics."""
+    t = scene.world_from_cam[:, :, 3]
+    bad = np.flatnonzero(~np.all(np.isfinite(scene.world_from_cam), axis=(1, 2)) | (np.abs(t).max(1) > MAX_COORD_M))
+    if len(bad):
+        i = int(bad[0])
+        raise DataError(scene.image_path(i), f"frame {i}: camera centre {t[i].tolist()} is not finite or beyond "
+                        f"{MAX_COORD_M:g} m")
+    k = scene.intrinsics
+    bad = np.flatnonzero(~np.all(np.isfinite(k), axis=1) | (k[:, 0] <= 0) | (k[:, 1] <= 0))
+    if len(bad):
+        i = int(bad[0])
+        raise DataError(scene.image_path(i), f"frame {i}: intrinsics {k[i].tolist()} need finite positive focals")
 
 
 def split_sizes(scene: Scene) -> dict[str, int]:

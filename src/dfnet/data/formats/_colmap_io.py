@@ -14,6 +14,9 @@ import numpy as np
 from dfnet.data.formats._common import check_quaternion, parse_floats, read_text, world_from_cam_from_w2c
 from dfnet.errors import DataError
 
+MAX_SIDE = 1 << 20
+"""Largest accepted image width or height in pixels."""
+
 
 def _int(path: Path, tok: str, line: int, what: str) -> int:
     try:
@@ -37,8 +40,9 @@ def _camera(path: Path, models: dict, model, cam_id, width, height, params, wher
     p = np.asarray(params, dtype=np.float64)
     if not np.all(np.isfinite(p)) or p[0] <= 0 or (model in ("PINHOLE", "OPENCV") and p[1] <= 0):
         raise DataError(path, f"camera {cam_id}: focal lengths must be finite and positive, found {p[:2]}", **where)
-    if width <= 0 or height <= 0:
-        raise DataError(path, f"camera {cam_id}: width and height must be positive, found {width}x{height}", **where)
+    if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE):
+        raise DataError(path, f"camera {cam_id}: width and height must be in 1..{MAX_SIDE}, found {width}x{height}",
+                        **where)
     return {"model": model, "width": int(width), "height": int(height), "params": p}
 
 

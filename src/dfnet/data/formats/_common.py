@@ -73,9 +73,12 @@ def check_rotation(path: Path, rotation: np.ndarray, line: int | None = None, wh
     r = np.asarray(rotation, dtype=np.float64)
     if not np.all(np.isfinite(r)):
         raise DataError(path, f"{what} has non-finite values", line=line)
-    err = float(np.abs(r.T @ r - np.eye(3)).max())
-    det = float(np.linalg.det(r))
-    if err > ROTATION_TOL or det <= 0:
+    with np.errstate(over="ignore", invalid="ignore"):
+        err = float(np.abs(r.T @ r - np.eye(3)).max())
+        det = float(np.linalg.det(r))
+    if not np.isfinite(err):
+        err = float("inf")
+    if not (err <= ROTATION_TOL and det > 0):
         raise DataError(
             path,
             f"{what} is not a rotation (max |R^T R - I| = {err:.3g}, det = {det:.3g}; "
@@ -104,7 +107,8 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def check_quaternion(path: Path, q: list[float], line: int | None = None) -> np.ndarray:
-    n = float(np.linalg.norm(q))
+    with np.errstate(over="ignore", invalid="ignore"):
+        n = float(np.linalg.norm(q))
     if not (n > 1e-6) or abs(n - 1.0) > 0.1:
         raise DataError(path, f"expected a unit quaternion (w, x, y, z), found norm {n:.3g}", line=line)
     return quaternion_to_matrix(np.asarray(q))

@@ -33,11 +33,19 @@ def looked_for() -> str:
 
 def read_poses_bounds(path: Path) -> np.ndarray:
     try:
+        with open(path, "rb") as fh:
+            version = np.lib.format.read_magic(fh)
+            fmt = np.lib.format
+            reader = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+            shape, _, dtype = reader(fh)
+            left = path.stat().st_size - fh.tell()
+        if dtype.hasobject or int(np.prod(shape, dtype=np.float64)) * dtype.itemsize > left:
+            raise ValueError(f"header declares {dtype} {shape}, which does not fit the {left} bytes that follow")
         arr = np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise DataError(path, "file not found") from None
-    except (ValueError, OSError, EOFError) as e:
-        raise DataError(path, f"not a readable .npy array: {e}") from None
+    except Exception as e:  # noqa: BLE001 - the .npy header is parsed with ast; any failure means a corrupt file
+        raise DataError(path, f"not a readable .npy array: {type(e).__name__}: {str(e)[:120]}") from None
     if arr.ndim != 2 or arr.shape[1] != 17 or arr.shape[0] == 0 or not np.issubdtype(arr.dtype, np.number):
         raise DataError(path, f"expected a numeric (N, 17) array, found {arr.dtype} {arr.shape}")
     arr = arr.astype(np.float64)

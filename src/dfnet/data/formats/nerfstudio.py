@@ -30,6 +30,8 @@ log = logging.getLogger(__name__)
 NAME = "nerfstudio"
 SPLIT_FILES = ("train", "val", "test")
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0])
+MAX_SIDE = 1 << 20
+"""Largest accepted image width or height in pixels."""
 
 
 def detect(root: Path) -> bool:
@@ -99,8 +101,8 @@ def _intrinsics(path: Path, f: dict, where: str) -> tuple[tuple[float, float, fl
     w, h = f["w"], f["h"]
     if w is None or h is None:
         h, w = image_size(f["image"])
-    if w <= 0 or h <= 0:
-        raise DataError(path, f"{where}: w and h must be positive, found w={w}, h={h}")
+    if not (0 < w <= MAX_SIDE and 0 < h <= MAX_SIDE):
+        raise DataError(path, f"{where}: w and h must be in 1..{MAX_SIDE}, found w={w}, h={h}")
     fx = f["fl_x"]
     if fx is None:
         if f["camera_angle_x"] is None:
