@@ -90,7 +90,7 @@ class FinetuneConfig:
 
 PRESETS: dict[str, FinetuneConfig] = {
     "paper": FinetuneConfig(epochs=2001, patience=200, holdout_every=10, max_holdout=64),
-    "cpu": FinetuneConfig(minutes=1.5),
+    "cpu": FinetuneConfig(minutes=1.5, select_every=20),
     "quick": FinetuneConfig(minutes=0.25, max_holdout=4),
 }
 """Named settings: 'paper' (the official schedule), 'cpu' (the synthetic-scene demo), 'quick' (tests)."""
@@ -134,7 +134,7 @@ def batch_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: Matc
     images = frames.images[idx]
     pose = predicted_pose(model, images)
     rendered = render_for_matching(renderer.render, pose, frames.intrinsics[idx], frames.hw,
-                                   frames.histograms[idx], mc.render_scale)
+                                   frames.histograms[idx], mc.render_scale, mc.clamp)
     return matching_loss(extractor, images, rendered, mc)
 
 

@@ -79,6 +79,8 @@ class MatchingConfig:
     """RGB error of the photometric baseline."""
     render_scale: float = 0.25
     """Render at this fraction of the input size per side, then upsample bicubically (paper: 1/4)."""
+    clamp: bool = True
+    """Clamp the upsampled render to [0, 1], as DFNet's training pairs are (the official tiny render is not)."""
 
 
 def low_res_hw(hw: tuple[int, int], scale: float) -> tuple[int, int]:
@@ -93,19 +95,20 @@ def render_for_matching(
     hw: tuple[int, int],
     hist: Tensor,
     scale: float = 0.25,
+    clamp: bool = True,
 ) -> Tensor:
     """Render at ``scale`` of ``hw`` (intrinsics scaled to match) and upsample bicubically to ``hw``.
 
     ``render`` is a ``NerfRenderer.render``-like callable ``(world_from_cam_apr, intrinsics, hw, hist)``.
-    Differentiable in the pose. Not clamped (as the official tiny render).
+    Differentiable in the pose. ``clamp`` clips the result to [0, 1] (bicubic overshoots).
     Shape: world_from_cam_apr (B, 3, 4); intrinsics (B, 4) for ``hw``; hist (B, K) -> (B, 3, H, W).
     """
     low = low_res_hw(hw, scale)
     k_low = scale_intrinsics(intrinsics, hw, low)
     img = render(world_from_cam_apr, k_low, low, hist)
-    if tuple(img.shape[-2:]) == tuple(hw):
-        return img
-    return F.interpolate(img, size=tuple(hw), mode="bicubic", align_corners=False)
+    if tuple(img.shape[-2:]) != tuple(hw):
+        img = F.interpolate(img, size=tuple(hw), mode="bicubic", align_corners=False)
+    return img.clamp(0.0, 1.0) if clamp else img
 
 
 def extract_features(model: Callable[..., object], images: Tensor, levels: Sequence[int]) -> list[Tensor]:

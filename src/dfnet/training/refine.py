@@ -114,7 +114,7 @@ def refine_poses(
         for step in range(steps + 1):
             pose = compose(base, se3_exp(torch.cat([rot, trans], dim=-1)))
             with torch.set_grad_enabled(step < steps):
-                rendered = render_for_matching(renderer.render, pose, intrinsics, hw, hist, mc.render_scale)
+                rendered = render_for_matching(renderer.render, pose, intrinsics, hw, hist, mc.render_scale, mc.clamp)
                 loss = matching_loss(model, images, rendered, mc, real_features=real_feats)
             loss_d = loss.detach()
             if initial is None:
