@@ -83,6 +83,13 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     with pytest.raises(ConfigError):  # clean never trains on the evaluated split
         finetune(dfnet_run, nerf_run, f"{data}:test", tmp_path / "x", cfg)
 
+    # evaluable like a DFNet run, with and without test-time refinement
+    from dfnet.evaluation.apr import evaluate_run
+
+    plain, refined = evaluate_run(out, "test"), evaluate_run(out, "test", refine=3)
+    assert plain["n"] == refined["n"] == 5 and refined["refine"] == 3
+    assert (out / "eval-test-refine3.json").is_file() and refined["ms_per_image"] > plain["ms_per_image"]
+
     png = data / "seq-02" / "frame-000002.color.png"
     assert main(["localize", str(out), str(png), "--refine", "3", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)

@@ -77,9 +77,9 @@ def _timed(fn, device: torch.device):
     return out, time.perf_counter() - t0
 
 
-def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int):
+def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int, run_cfg: dict):
     from dfnet.models.nerfh import load_nerf
-    from dfnet.training.refine import refine_poses
+    from dfnet.training.refine import refine_config_for_run, refine_poses
 
     if nerf_run is None:
         raise ConfigError("--refine needs the run's NeRF-H, but its config.json names none")
@@ -88,7 +88,7 @@ def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, devi
     for i in range(0, len(frames), batch):
         sl = slice(i, i + batch)
         res = refine_poses(model, renderer, frames.images[sl], apr[sl], frames.intrinsics[sl],
-                           frames.histograms[sl], steps)
+                           frames.histograms[sl], steps, refine_config_for_run(run_cfg, frames.hw))
         poses.append(res.world_from_cam_apr.detach())
         losses.append(res.loss.detach())
     return torch.cat(poses), torch.cat(losses)
@@ -100,7 +100,7 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
     from dfnet.models.dfnet import load_dfnet
 
     run = Path(run)
-    _, data, hw, rule, nerf = _run_settings(run)
+    run_cfg, data, hw, rule, nerf = _run_settings(run)
     dev = pick_device(str(device) if device is not None else None)
     norm = Normalization.load(run / "normalization.json")
     scene = apply_split_rule(load_scene(data, normalization=norm), rule)
@@ -116,7 +116,8 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
     apr = torch.cat([project_to_so3(m[..., :3]), m[..., 3:]], dim=-1)
     loss = None
     if refine > 0:
-        (apr, loss_t), t_ref = _timed(lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch), dev)
+        (apr, loss_t), t_ref = _timed(
+            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, run_cfg), dev)
         seconds += t_ref
         apr = apr.double()
         loss = loss_t.double().cpu().numpy()
