@@ -54,7 +54,9 @@ def problems(scene: Scene, check_files: bool = True) -> list[str]:
     out = []
     if check_files:
         missing = [n for n in scene.names if not (Path(scene.root) / n).is_file()]
-        if missing:
+        if missing and len(missing) == len(scene):
+            out.append(f"no image files present: the {len(scene)} frames are poses only (e.g. {missing[0]} is missing)")
+        elif missing:
             out.append(f"{len(missing)} of {len(scene)} images missing (e.g. {missing[0]})")
     if len(set(scene.names)) != len(scene.names):
         out.append(f"{len(scene.names) - len(set(scene.names))} duplicate image names")
