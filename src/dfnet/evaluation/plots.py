@@ -167,7 +167,7 @@ def plot_loss_vs_offset(
     """Loss against a pose offset from the ground truth: translation offsets (m) and/or rotation offsets (deg).
 
     ``trans``/``rot``: curve label -> (offsets (K,), loss (K,)), signed offsets with 0 the true pose.
-    With ``normalise`` each curve is divided by its maximum so losses of different scales compare.
+    With ``normalise`` each curve is rescaled to [0, 1] (min to max) so losses of different scales compare.
     """
     panels = [(m, unit) for m, unit in ((trans, "translation offset (m)"), (rot, "rotation offset (deg)")) if m]
     if not panels:
@@ -178,11 +178,12 @@ def plot_loss_vs_offset(
         for i, (label, (x, y)) in enumerate(curves.items()):
             x, y = _np(x).reshape(-1), _np(y).reshape(-1)
             order = np.argsort(x)
-            y = y / max(float(np.max(np.abs(y))), 1e-12) if normalise else y
+            if normalise:
+                y = (y - y.min()) / max(float(y.max() - y.min()), 1e-12)
             ax.plot(x[order], y[order], "-o", ms=3, color=METHOD_COLOURS[i % len(METHOD_COLOURS)], label=label)
         ax.axvline(0.0, color="k", lw=0.8, ls="--")
         ax.set_xlabel(xlabel)
-        ax.set_ylabel("loss / max loss" if normalise else "loss")
+        ax.set_ylabel("loss, rescaled (0 = min, 1 = max)" if normalise else "loss")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     axes[0].set_title("loss around the true pose (dashed)")

@@ -70,11 +70,15 @@ def plot_image_grid(
     col_titles: Sequence[str] | None = None,
     row_titles: Sequence[str] | None = None,
     title: str | None = None,
+    notes: Mapping[tuple[int, int], str] | None = None,
     cell_inches: float = 2.6,
     figsize: tuple[float, float] | None = None,
     dpi: int = 100,
 ) -> Path:
-    """A grid of images (rows x columns); missing cells (None) are drawn grey with "n/a"."""
+    """A grid of images (rows x columns); missing cells (None) are drawn grey with "n/a".
+
+    ``notes`` puts a small caption under cell (row, column).
+    """
     nr, nc = len(rows), max(len(r) for r in rows)
     first = next((as_hwc(x) for r in rows for x in r if x is not None), np.zeros((3, 4, 3)))
     aspect = first.shape[0] / first.shape[1]
@@ -96,13 +100,18 @@ def plot_image_grid(
                 ax.set_title(col_titles[j], fontsize=9)
             if j == 0 and row_titles is not None:
                 ax.set_ylabel(row_titles[i], fontsize=9)
+            if notes and (i, j) in notes:
+                ax.set_xlabel(notes[(i, j)], fontsize=8)
     if title:
         fig.suptitle(title)
     return _save(fig, path, dpi)
 
 
 def plot_render_strip(path: str | Path, rows: Sequence[Sequence[object | None]], row_titles=None, **kw) -> Path:
-    """Per test frame: real | NeRF-H | NeRF-H with another frame's histogram | frame-code NeRF-W."""
+    """Per test frame: real | NeRF-H | NeRF-H with another frame's histogram | frame-code NeRF-W.
+
+    Pass ``notes={(row, 2): "histogram of ..."}`` to say whose histogram the third column used.
+    """
     return plot_image_grid(path, rows, col_titles=RENDER_COLUMNS, row_titles=row_titles,
                            title="NeRF-H renders at the true pose", **kw)
 

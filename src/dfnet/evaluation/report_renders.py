@@ -126,6 +126,12 @@ def _render(renderer, poses, k, hw, hist, device) -> torch.Tensor:
     return out.detach().float().cpu()
 
 
+def _short(name: str) -> str:
+    """``seq-02/frame-000010.color.png`` -> ``seq-02/frame-000010``."""
+    p = Path(name)
+    return str(p.parent / p.name.split(".")[0]) if str(p.parent) != "." else p.name.split(".")[0]
+
+
 def _strip(rep, nerf, nerf_w, renderer, split, figs, config, device) -> None:
     f = _frames(nerf, split, _find_hw(nerf.config), config.short_side)
     idx = _evenly(len(f), config.strip_frames)
@@ -142,8 +148,9 @@ def _strip(rep, nerf, nerf_w, renderer, split, figs, config, device) -> None:
     else:
         rep.missing.append("NeRF-W (frame code) column of the render strip: no NeRF run with frame codes given")
     rows = [[f.images[i], own[j], swapped[j], None if w is None else w[j]] for j, i in enumerate(idx)]
-    titles = [f"{f.names[i]}\n(other: {Path(f.names[o]).name})" for i, o in zip(idx, other, strict=True)]
-    p = plot_render_strip(figs / "renders.png", rows, titles)
+    titles = [_short(f.names[i]) for i in idx]
+    notes = {(j, 2): f"histogram of {_short(f.names[o])}" for j, o in enumerate(other)}
+    p = plot_render_strip(figs / "renders.png", rows, titles, notes=notes)
     rep.add("figure", (p, "Real test image | NeRF-H render at the true pose with the frame's own histogram | with "
                           "the most different histogram of the split | NeRF-W with frame codes (mean training "
                           "code, since test frames have none)."))
@@ -165,7 +172,7 @@ def _rvs(rep, nerf, dfnet, renderer, figs, config, device) -> None:
     idx = _evenly(len(f), config.rvs_samples)
     imgs = _render(renderer, virtual[idx], f.intrinsics[idx], f.hw, f.histograms[idx], device)
     t, r = pose_errors(virtual[idx], f.world_from_cam[idx])
-    titles = [f"{Path(f.names[i]).name}: +{float(a):.2f} m, {float(b):.1f}°" for i, a, b in zip(idx, t, r, strict=True)]
+    titles = [f"{_short(f.names[i])}: +{float(a):.2f} m, {float(b):.1f}°" for i, a, b in zip(idx, t, r, strict=True)]
     p = plot_rvs_samples(figs / "rvs_samples.png", list(imgs), titles)
     rep.add("figure", (p, f"Random view synthesis: NeRF-H renders at training poses perturbed by up to {trans:g} m "
                           f"per axis and {rot:g}° per world axis (title: offset from the source pose)."))
@@ -235,7 +242,8 @@ def _loss_curve(rep, model, renderer, f, mc, figs, config, device, rvs) -> None:
                             {n: (offsets["r"], v) for n, v in curves["r"].items()})
     rep.add("figure", (p, f"Matching loss against a pose offset from the true pose, averaged over {len(frames)} test "
                           f"frame(s): translation along the camera's right axis (left), pan about its up axis "
-                          f"(right). Each curve is divided by its maximum. Feature loss: {mc.cosine} cosine, "
-                          f"levels {list(mc.levels)}, renders at {mc.render_scale:g} of the input size."))
+                          f"(right). Each curve is rescaled to [0, 1] (its minimum to its maximum) to compare "
+                          f"shapes. Feature loss: {mc.cosine} cosine, levels {list(mc.levels)}, renders at "
+                          f"{mc.render_scale:g} of the input size."))
     if not math.isfinite(float(curves["t"]["feature loss L_dm"].sum())):
         rep.missing.append("L_dm curve: non-finite losses")
