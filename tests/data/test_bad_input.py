@@ -149,3 +149,15 @@ def test_unreadable_text(seven):
     _raises(r"TrainSplit.txt: not a UTF-8 text file", load_scene, seven)
     shutil.rmtree(seven / "seq-02")
     assert re.search("seq-02", str(_raises(r"TestSplit", load_scene, seven)))
+
+
+def test_pose_bottom_row(seven):
+    p = seven / "seq-02" / "frame-000000.pose.txt"
+    p.write_text("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0.5 1\n")
+    _raises(r"frame-000000.pose.txt:4: expected the last row of a 4x4 pose to be 0 0 0 1", load_scene, seven)
+
+
+def test_dsac_image_without_pose(tmp_path):
+    write_dsac(tmp_path)
+    next((tmp_path / "train" / "poses").iterdir()).unlink()
+    _raises(r"rgb/.*\.png: image without a pose: expected .*poses/", load_scene, tmp_path)

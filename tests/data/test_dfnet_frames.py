@@ -71,3 +71,19 @@ def test_setup_folder_errors(tmp_path):
     (tmp_path / "world_setup.json").write_text('{"near": 0, "far": 2')
     with pytest.raises(DataError, match=r"world_setup.json:1: invalid JSON"):
         load_dfnet_setup(tmp_path)
+
+
+CAMB = SHARED / "cambridge-pose-lists" / "ShopFacade"
+
+
+@pytest.mark.skipif(not CAMB.exists(), reason="shared data absent")
+def test_cli_poses_cambridge_pose_list(tmp_path):
+    out = tmp_path / "shop.txt"
+    assert main(["data", "poses", str(CAMB), "--split", "test", "--frame", "raw", "--out", str(out)]) == 0
+    rows = [ln.split() for ln in out.read_text().splitlines()]
+    src = [ln.split() for ln in (CAMB / "dataset_test.txt").read_text().splitlines()[3:] if ln.strip()]
+    assert len(rows) == len(src) == 103
+    assert [r[0] for r in rows] == [r[0] for r in src]
+    # the camera centre (X, Y Z of the list) is the translation column of camera-to-world
+    got = np.asarray([[float(v) for v in r[1:]] for r in rows]).reshape(-1, 3, 4)
+    np.testing.assert_allclose(got[:, :, 3], np.asarray([r[1:4] for r in src], float), atol=1e-12)

@@ -89,9 +89,11 @@ def check_rotation(path: Path, rotation: np.ndarray, line: int | None = None, wh
 
 def pose_from_4x4(path: Path, values: np.ndarray) -> np.ndarray:
     """A 12- or 16-value row-major camera-to-world matrix -> (3, 4), with the rotation checked."""
-    m = values.reshape(-1, 4)[:3]
-    check_rotation(path, m[:, :3])
-    return m
+    m = values.reshape(-1, 4)
+    if len(m) == 4 and np.abs(m[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-6:
+        raise DataError(path, f"expected the last row of a 4x4 pose to be 0 0 0 1, found {m[3].tolist()}", line=4)
+    check_rotation(path, m[:3, :3])
+    return m[:3]
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
