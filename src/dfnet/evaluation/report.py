@@ -199,8 +199,12 @@ def write_report(
     split: str = "test",
     renders: bool = True,
     title: str = "DFNet relocalization report",
+    render_config=None,
 ) -> Path:
-    """Write ``out/report.md``, ``out/report.html`` (figures embedded) and ``out/figures/*.png``; returns report.md."""
+    """Write ``out/report.md``, ``out/report.html`` (figures embedded) and ``out/figures/*.png``; returns report.md.
+
+    ``render_config``: a :class:`dfnet.evaluation.report_renders.RenderFigureConfig` (how much to render).
+    """
     out = Path(out)
     figs = out / "figures"
     figs.mkdir(parents=True, exist_ok=True)
@@ -231,11 +235,11 @@ def write_report(
     rep.add("h2", "Pose errors")
     _pose_figures(rep, results, split, figs)
     if renders:
-        from dfnet.evaluation.report_renders import render_figures
+        from dfnet.evaluation.report_renders import RenderFigureConfig, render_figures
 
         rep.add("h2", "Renders and features")
         before = len(rep.blocks)
-        render_figures(rep, infos, split, figs)
+        render_figures(rep, infos, split, figs, render_config or RenderFigureConfig())
         if len(rep.blocks) == before:
             rep.add("p", "None could be made (see Missing).")
     else:
