@@ -45,3 +45,13 @@ def test_info_error_exit_code(tmp_path, capsys):
     assert main(["data", "info", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "unrecognised dataset layout" in err and "7-Scenes" in err and "transforms.json" in err
+
+
+def test_info_reports_problems(tmp_path):
+    from dfnet.data.inspect import problems
+    from dfnet.data.loading import load_scene
+
+    write_7scenes(tmp_path, {1: 2, 2: 1}, {"Train": [1], "Test": [1, 2]}, intrinsics=(20.0, 20.0, 80.0, 6.0))
+    found = problems(load_scene(tmp_path))
+    assert "2 frames are in both train and test" in found
+    assert "3 frames have the principal point outside the image (e.g. seq-01/frame-000000.color.png)" in found

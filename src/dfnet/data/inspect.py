@@ -64,6 +64,10 @@ def problems(scene: Scene, check_files: bool = True) -> list[str]:
         overlap = np.intersect1d(scene.split("train"), scene.split("test"))
         if len(overlap):
             out.append(f"{len(overlap)} frames are in both train and test")
+    k, hw = scene.intrinsics, scene.image_hw
+    outside = np.flatnonzero((k[:, 2] < 0) | (k[:, 2] > hw[:, 1]) | (k[:, 3] < 0) | (k[:, 3] > hw[:, 0]))
+    if len(outside):
+        out.append(f"{len(outside)} frames have the principal point outside the image (e.g. {scene.names[outside[0]]})")
     if len(scene) > 1 and camera_spread(scene.world_from_cam) == 0:
         out.append("all cameras share one centre")
     for k, v in scene.splits.items():
