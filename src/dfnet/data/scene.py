@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from dfnet.data.normalization import Normalization
+from dfnet.errors import DataError
 
 
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
@@ -75,7 +76,7 @@ class Scene:
     def split(self, name: str) -> np.ndarray:
         """Frame indices of a split; a clear error lists the splits there are."""
         if name not in self.splits:
-            raise KeyError(f"{self.root}: no split {name!r}; this scene has {sorted(self.splits)}")
+            raise DataError(self.root, f"no split {name!r}; this scene has {sorted(self.splits)}")
         return self.splits[name]
 
     def poses(self, split: str = "all", frame: str = "raw") -> np.ndarray:
