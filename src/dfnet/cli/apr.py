@@ -28,6 +28,8 @@ class TrainOptions:
     render_pairs: bool | None = arg(None, help="train on NeRF-H renders at the training poses too")
     minutes: float | None = arg(None, help="wall-clock budget in minutes, rendering included (across resumes)")
     epochs: int | None = arg(None, help="maximum epochs")
+    budget_clock: Literal["wall", "process"] | None = arg(
+        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)")
     batch_size: int | None = arg(None, help="frames per batch")
     lr: float | None = arg(None, help="Adam learning rate")
     split_rule: Literal["files", "even-odd"] | None = arg(
@@ -54,7 +56,7 @@ def run_train(o: TrainOptions) -> int:
 
     name = _auto_preset(o.data) if o.preset == "auto" else o.preset
     keys = ("backbone", "weights", "triplet", "triplet_distance", "rvs", "render_pairs", "epochs", "batch_size",
-            "lr", "split_rule", "seed")
+            "lr", "split_rule", "seed", "budget_clock")
     cfg = preset(name, **{k: getattr(o, k) for k in keys if getattr(o, k) is not None})
     if o.minutes is not None:
         cfg = dataclasses.replace(cfg, minutes=o.minutes)

@@ -158,28 +158,29 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     n_batches = len(tr) // min(cfg.batch_size, len(tr))
     bsz = min(cfg.batch_size, len(tr))
     budget = None if cfg.minutes is None else cfg.minutes * 60.0
-    t0, base = time.monotonic(), st.elapsed_s
+    now = time.process_time if cfg.budget_clock == "process" else time.monotonic
+    t0, base = now(), st.elapsed_s
     every = Every(cfg.checkpoint_every_s)
     bar = tqdm(total=cfg.epochs, initial=st.epoch, unit="epoch", disable=not progress, dynamic_ncols=True)
     reason = "epochs"
 
     def clock() -> float:
-        st.elapsed_s = base + time.monotonic() - t0
+        st.elapsed_s = base + now() - t0
         return st.elapsed_s
 
     with StopRequest() as stop:
         if cfg.render_pairs:
-            r0 = time.monotonic()
+            r0 = now()
             d.pairs = _pairs(out, renderer, d, [frames.names[i] for i in tr], cfg, bar)
-            st.render_s += time.monotonic() - r0
+            st.render_s += now() - r0
         while st.epoch < cfg.epochs:
             if st.batch == 0:
                 st.perm = torch.randperm(len(tr), generator=g)
                 if cfg.rvs and st.epoch % cfg.rvs_every == 0 and st.rvs_epoch != st.epoch:
                     bar.set_description("rendering RVS")
-                    r0 = time.monotonic()
+                    r0 = now()
                     _refresh_rvs(renderer, d, cfg, g)
-                    st.render_s += time.monotonic() - r0
+                    st.render_s += now() - r0
                     st.rvs_epoch = st.epoch
                 bar.set_description("training")
             sums: dict[str, float] = {}
@@ -200,6 +201,7 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
             if stop.requested:
                 reason = "interrupted"
                 break
+            clock()
             n_done = max(1, st.batch - first)
             terms = {f"train_{k}": v / n_done for k, v in sums.items()}
             stopping = _end_epoch(out, model, sched, st, val, terms, cfg)

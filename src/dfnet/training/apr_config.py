@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 from dfnet.errors import ConfigError
 from dfnet.models.dfnet import BackboneName, DFNetArch
@@ -69,7 +69,10 @@ class DfnetTrainConfig:
     epochs: int = 2000
     """Maximum epochs (official code: 2000)."""
     minutes: float | None = None
-    """Wall-clock budget in minutes (rendering included); None: only ``epochs`` limits the run."""
+    """Time budget in minutes (rendering included); None: only ``epochs`` limits the run."""
+    budget_clock: Literal["wall", "process"] = "wall"
+    """Clock of ``minutes``: 'wall' (elapsed time) or 'process' (this process's CPU time: with one torch
+    thread, a budget that other jobs on a shared machine do not eat into)."""
     val_fraction: float = 0.1
     """Share of the *training* frames held out (evenly spread) for model selection, LR schedule and early stop."""
     split_rule: SplitRule = "files"

@@ -1,0 +1,178 @@
+"""DFNet ablation on the synthetic scene at equal wall-clock budget (paper table 4(b), fig. 6a).
+
+Run: ``.venv/bin/python -m bench.apr [--minutes 2] [--work runs/bench-apr] [--threads 2]`` (``--quick`` for a
+short smoke run). The synthetic scene and its NeRF-H are made in ``--work`` when absent (or pass
+``--scene``/``--nerf``); every training run whose folder holds a finished ``metrics.json`` is reused, so an
+interrupted benchmark continues. Writes the ``apr`` section of docs/benchmarks.md and docs/bench-apr.json.
+
+Rows (CPU preset ``synthetic``; each run gets the same ``--minutes``, rendering included):
+baseline (PoseNet-style: real images only); + render pairs with the plain triplet (eq. 3); + RVS;
++ in-triplet mining (= DFNet); DFNet with the ``official`` triplet distance; the collapse check (triplet
+replaced by an MSE between real and rendered features); and baseline / DFNet on EfficientNet-B0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from bench._report import ROOT, machine, write_section
+from dfnet.data.frames import load_frames
+from dfnet.data.loading import load_scene
+from dfnet.data.normalization import Normalization
+from dfnet.evaluation.apr import evaluate_run
+from dfnet.models.dfnet import load_dfnet
+from dfnet.training.apr import train_dfnet
+from dfnet.training.apr_config import preset
+from dfnet.training.checkpoint import load_checkpoint
+from dfnet.training.losses import map_distance, roll_batch
+
+VARIANTS: dict[str, dict] = {
+    "baseline": dict(triplet="none", rvs=False, render_pairs=False),
+    "pairs+plain": dict(triplet="plain", rvs=False),
+    "pairs+plain+rvs": dict(triplet="plain", rvs=True),
+    "dfnet (mining+rvs)": dict(triplet="mining", rvs=True),
+    "dfnet, official distance": dict(triplet="mining", rvs=True, triplet_distance="official"),
+    "collapse check (mse+rvs)": dict(triplet="mse", rvs=True),
+    "baseline, efficientnet_b0": dict(triplet="none", rvs=False, render_pairs=False, backbone="efficientnet_b0",
+                                      width_mult=0.5),
+    "dfnet, efficientnet_b0": dict(triplet="mining", rvs=True, backbone="efficientnet_b0", width_mult=0.5),
+}
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "-" for c in name).strip("-").replace("--", "-")
+
+
+def ensure_scene_and_nerf(work: Path, scene: Path | None, nerf: Path | None, nerf_minutes: float):
+    if scene is None:
+        scene = work / "scene"
+        if not (scene / "scene.json").is_file():
+            from dfnet.data.synthetic import make_scene
+
+            log(f"making the synthetic scene in {scene}")
+            make_scene(scene)
+    if nerf is None:
+        nerf = work / "nerf"
+        if not (nerf / "model.pt").is_file():
+            from dfnet.training.nerf import preset as nerf_preset
+            from dfnet.training.nerf import train_nerf
+
+            log(f"training NeRF-H for {nerf_minutes} min in {nerf}")
+            cfg = nerf_preset("synthetic", minutes=nerf_minutes)
+            train_nerf(scene, nerf, cfg, resume=(nerf / "checkpoint.pt").is_file())
+    return scene, nerf
+
+
+@torch.no_grad()
+def feature_stats(run: Path, scene: Path, n: int = 32) -> dict:
+    """Spread (mean per-channel std) and real-vs-rendered distances of the selected model's features,
+    on training frames and their NeRF-H renders (``RUN/pairs.pt``)."""
+    if not (run / "pairs.pt").is_file():
+        return {}
+    pairs = load_checkpoint(run / "pairs.pt")
+    cfg = json.loads((run / "config.json").read_text())["config"]
+    sc = load_scene(scene, normalization=Normalization.load(run / "normalization.json"))
+    frames = load_frames(sc, "train", tuple(cfg["input_hw"]))
+    pos = {name: i for i, name in enumerate(frames.names)}
+    idx = torch.tensor([pos[name] for name in pairs["names"][:n]])
+    model = load_dfnet(run, "cpu")
+    real = torch.stack(model.extract_features(frames.images[idx], (0, 1, 2)))
+    syn = torch.stack(model.extract_features(pairs["images"][:n], (0, 1, 2)))
+    d_pos = map_distance(real, syn).mean().item()
+    d_neg = map_distance(real, roll_batch(syn)).mean().item()
+    spread = real.transpose(1, 2).flatten(2).std(-1).mean().item()
+    return {"feature_spread": spread, "d_pos": d_pos, "d_neg": d_neg, "d_neg_over_d_pos": d_neg / max(d_pos, 1e-12)}
+
+
+def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path, minutes: float) -> dict:
+    out = work / slug(name)
+    if not (out / "metrics.json").is_file():
+        cfg = preset("synthetic", minutes=minutes, **overrides)
+        log(f"training {name!r} for {minutes} min -> {out}")
+        train_dfnet(scene, nerf, out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False)
+    m = json.loads((out / "metrics.json").read_text())
+    ev = evaluate_run(out, "test", device="cpu")
+    res = {"variant": name, "run": str(out), **overrides, "median_t_m": ev["median_t_m"],
+           "median_r_deg": ev["median_r_deg"], "mean_t_m": ev["mean_t_m"], "mean_r_deg": ev["mean_r_deg"],
+           "acc": ev["acc"], "ms_per_image": ev["ms_per_image"], "epochs": m["epochs"], "steps": m["steps"],
+           "train_s": m["elapsed_s"], "render_s": m["render_s"], "best_epoch": m["best_epoch"],
+           **feature_stats(out, scene)}
+    log(f"{name}: {res['median_t_m']:.3f} m / {res['median_r_deg']:.2f} deg ({m['epochs']} epochs, {m['steps']} steps)")
+    return res
+
+
+def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
+    base = next((r for r in rows if r["variant"] == "baseline"), None)
+    lines = [
+        "## DFNet ablation (synthetic scene, CPU preset, equal wall-clock)",
+        "",
+        f"Command: `.venv/bin/python -m bench.apr --minutes {args.minutes} --threads {args.threads} --clock "
+        f"{args.clock}`{' --quick' if args.quick else ''}. Machine: {machine()}; torch threads {args.threads}; "
+        f"{args.load_note}. Each row trains for the same {args.minutes} min of {args.clock} time (NeRF-H "
+        f"rendering of pairs and "
+        f"RVS views included) on the 200-frame training sequence (10% held out for selection) and is "
+        f"evaluated on the 100-frame test sequence. NeRF-H: `{nerf}`.",
+        "",
+        "| variant | median t (m) | median r (deg) | vs baseline t / r | epochs | steps | render s | "
+        "feat. spread | d_neg/d_pos |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        rel = "" if base is None else f"{r['median_t_m'] / base['median_t_m']:.2f} / " \
+                                      f"{r['median_r_deg'] / base['median_r_deg']:.2f}"
+        fs = f"{r['feature_spread']:.3f}" if "feature_spread" in r else "-"
+        ratio = f"{r['d_neg_over_d_pos']:.2f}" if "d_neg_over_d_pos" in r else "-"
+        lines.append(f"| {r['variant']} | {r['median_t_m']:.3f} | {r['median_r_deg']:.2f} | {rel} | {r['epochs']} | "
+                     f"{r['steps']} | {r['render_s']:.0f} | {fs} | {ratio} |")
+    lines += [
+        "",
+        "Feature spread: mean per-channel standard deviation of the selected model's features of 32 real "
+        "training images (all three levels); d_pos / d_neg: mean per-location feature distance between a real "
+        "image and its render at the same pose / at another frame's pose (the `paper` distance). A collapsed "
+        "extractor has a small spread and d_neg/d_pos near 1.",
+    ]
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=2.0, help="training budget per variant")
+    ap.add_argument("--work", type=Path, default=ROOT / "runs" / "bench-apr")
+    ap.add_argument("--scene", type=Path, default=None)
+    ap.add_argument("--nerf", type=Path, default=None)
+    ap.add_argument("--nerf-minutes", type=float, default=4.0)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (1: fastest for these small nets)")
+    ap.add_argument("--clock", choices=["wall", "process"], default="process",
+                    help="budget clock: process CPU time (robust to other jobs on a shared machine) or wall time")
+    ap.add_argument("--only", nargs="*", default=None, help="variant names to run (default: all)")
+    ap.add_argument("--quick", action="store_true", help="0.25 min per variant, no EfficientNet rows")
+    ap.add_argument("--load-note", default="machine shared with other jobs (timings pessimistic)")
+    ap.add_argument("--no-write", action="store_true", help="do not touch docs/")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    if args.quick:
+        args.minutes = 0.25
+    args.work.mkdir(parents=True, exist_ok=True)
+    scene, nerf = ensure_scene_and_nerf(args.work, args.scene, args.nerf, args.nerf_minutes)
+    names = args.only or [n for n in VARIANTS if not (args.quick and "efficientnet" in n)]
+    work = args.work / f"{args.minutes:g}min"
+    rows = [run_variant(n, {**VARIANTS[n], "budget_clock": args.clock}, scene, nerf, work, args.minutes)
+            for n in names]
+    md = markdown(rows, args, scene, nerf)
+    print(md)
+    if not args.no_write:
+        write_section("apr", md, {"minutes": args.minutes, "threads": args.threads, "machine": machine(),
+                                  "scene": str(scene), "nerf": str(nerf), "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
