@@ -1,0 +1,150 @@
+"""``dfnet demo``: the whole DFNet pipeline on the embedded synthetic scene, stage by stage, resumable.
+
+Stages: generate the scene; train NeRF-H; train the PoseNet-style baseline and DFNet for the same
+wall-clock budget; fine-tune DFNet_dm on the scene's unlabeled sequence (the ``clean`` protocol);
+evaluate every model on the test sequence, DFNet and DFNet_dm also with test-time refinement; write the
+report. The baseline is not refined: its feature heads are never trained (no feature loss), so matching
+its features against renders measures nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dfnet.pipeline.stages import Stage, run_stages
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Sizes and budgets of the demo."""
+
+    height: int = 120
+    """Synthetic scene image height (pixels)."""
+    width: int = 160
+    """Synthetic scene image width (pixels)."""
+    n_train: int = 200
+    n_test: int = 100
+    n_unlabeled: int = 100
+    nerf_minutes: float = 2.5
+    """NeRF-H training budget."""
+    apr_minutes: float = 1.5
+    """Budget of the baseline and of DFNet each (the same, for a fair comparison)."""
+    finetune_minutes: float = 1.5
+    """DFNet_dm fine-tuning budget."""
+    refine_steps: int = 10
+    """Test-time refinement steps per image."""
+    report_renders: bool = True
+    """Make the render, feature-map, L_dm and RVS figures."""
+
+
+DEMO_PRESETS: dict[str, DemoConfig] = {
+    "full": DemoConfig(),
+    "quick": DemoConfig(height=48, width=64, n_train=40, n_test=16, n_unlabeled=16, nerf_minutes=0.3,
+                        apr_minutes=0.15, finetune_minutes=0.1, refine_steps=2, report_renders=True),
+}
+"""'full' (about 10 minutes of pipeline on 2 CPU cores) and 'quick' (the test suite's run, under 2 minutes)."""
+
+
+def _eval_keys(m: dict) -> dict:
+    return {k: m[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "n", "ms_per_image")}
+
+
+def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
+    from dfnet.data.synthetic import make_scene
+    from dfnet.evaluation.apr import evaluate_run
+    from dfnet.evaluation.report import write_report
+    from dfnet.training.apr import train_dfnet
+    from dfnet.training.apr_config import preset as apr_preset
+    from dfnet.training.finetune import PRESETS as FT_PRESETS
+    from dfnet.training.finetune import finetune
+    from dfnet.training.nerf import train_nerf
+    from dfnet.training.nerf_config import preset as nerf_preset
+
+    scene, nerf, base, dfn, dm = (out / n for n in ("scene", "nerf", "baseline", "dfnet", "dfnet_dm"))
+    apr = apr_preset("synthetic", minutes=cfg.apr_minutes)
+    baseline_cfg = dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False)
+    ft_cfg = dataclasses.replace(FT_PRESETS["cpu"], minutes=cfg.finetune_minutes)
+
+    def resumable(run_dir: Path, resume: bool) -> bool:
+        return resume and (run_dir / "checkpoint.pt").is_file()
+
+    def make(resume: bool) -> dict:
+        if not (scene / "TrainSplit.txt").is_file():
+            make_scene(scene, height=cfg.height, width=cfg.width, n_train=cfg.n_train, n_test=cfg.n_test,
+                       n_unlabeled=cfg.n_unlabeled, overwrite=True)
+        return {"path": str(scene)}
+
+    def nerf_stage(resume: bool) -> dict:
+        train_nerf(scene, nerf, nerf_preset("synthetic", minutes=cfg.nerf_minutes), resume=resumable(nerf, resume),
+                   device=device, progress=progress)
+        return {"path": str(nerf)}
+
+    def apr_stage(run_dir: Path, config, nerf_run) -> Callable[[bool], dict]:
+        def go(resume: bool) -> dict:
+            train_dfnet(scene, nerf_run, run_dir, config, resume=resumable(run_dir, resume), device=device,
+                        progress=progress)
+            return {"path": str(run_dir)}
+        return go
+
+    def dm_stage(resume: bool) -> dict:
+        finetune(dfn, nerf, f"{scene}:unlabeled", dm, ft_cfg, resume=resumable(dm, resume), device=device,
+                 progress=progress)
+        return {"path": str(dm)}
+
+    def evaluate(resume: bool) -> dict:
+        res: dict[str, Any] = {}
+        for label, run_dir in (("baseline", base), ("dfnet", dfn), ("dfnet_dm", dm)):
+            res[label] = _eval_keys(evaluate_run(run_dir, "test", device=device))
+            if label != "baseline" and cfg.refine_steps > 0:
+                res[f"{label}+refine{cfg.refine_steps}"] = _eval_keys(
+                    evaluate_run(run_dir, "test", refine=cfg.refine_steps, device=device))
+        return res
+
+    def report(resume: bool) -> dict:
+        path = write_report([base, dfn, dm, nerf], out / "report", renders=cfg.report_renders,
+                            title="dfnet demo: the synthetic room")
+        return {"path": str(path), "html": str(Path(path).with_suffix(".html"))}
+
+    scale = (cfg.height * cfg.width) / (120 * 160)
+    return [
+        Stage("scene", "generate the synthetic scene", 10 * scale + 2, make),
+        Stage("nerf", "train NeRF-H", cfg.nerf_minutes * 60 + 5, nerf_stage),
+        Stage("baseline", "train the PoseNet-style baseline", cfg.apr_minutes * 60 + 5,
+              apr_stage(base, baseline_cfg, None)),
+        Stage("dfnet", "train DFNet (render pairs, triplet mining, RVS)", cfg.apr_minutes * 60 + 10,
+              apr_stage(dfn, apr, nerf)),
+        Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", cfg.finetune_minutes * 60 + 5, dm_stage),
+        Stage("eval", "evaluate every model (with and without refinement)", 30 + 40 * scale * cfg.refine_steps / 10,
+              evaluate),
+        Stage("report", "write the report", 30, report),
+    ]
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    out: Path
+    results: dict[str, dict]
+    """Method -> evaluation metrics."""
+    report: Path
+
+
+def summary_table(results: dict[str, dict]) -> str:
+    lines = [f"{'method':<22} {'median t (m)':>12} {'median r (deg)':>14} {'5cm/5deg':>9} {'ms/img':>8}",
+             "-" * 69]
+    for name, m in results.items():
+        lines.append(f"{name:<22} {m['median_t_m']:>12.3f} {m['median_r_deg']:>14.2f} "
+                     f"{100 * m['acc']['5cm_5deg']:>8.1f}% {m['ms_per_image']:>8.1f}")
+    return "\n".join(lines)
+
+
+def run_demo(out: str | Path, config: DemoConfig = DEMO_PRESETS["full"], *, device: str | None = None,
+             progress: bool = True, echo=print) -> DemoResult:
+    """Run (or resume) the demo in ``out``; returns the metrics and the report path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = run_stages(demo_stages(out, config, device, progress), out / "state.json", echo)
+    return DemoResult(out=out, results=results["eval"], report=Path(results["report"]["path"]))

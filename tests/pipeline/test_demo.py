@@ -1,0 +1,25 @@
+"""The `--quick` demo end to end (the whole pipeline at toy size), then a rerun that resumes from state.json."""
+
+import json
+
+from dfnet.cli.main import main
+
+
+def test_quick_demo_runs_every_stage_and_resumes(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--quick", "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    state = json.loads((out / "state.json").read_text())
+    assert [k for k, v in state.items() if v["status"] == "done"] == [
+        "scene", "nerf", "baseline", "dfnet", "dfnet_dm", "eval", "report"]
+    evals = state["eval"]["result"]
+    assert set(evals) == {"baseline", "dfnet", "dfnet+refine2", "dfnet_dm", "dfnet_dm+refine2"}
+    for m in evals.values():
+        assert m["n"] == 16 and m["median_t_m"] >= 0 and 0 <= m["median_r_deg"] <= 180
+    for name in ("report.md", "report.html"):
+        assert (out / "report" / name).stat().st_size > 1000
+    assert "baseline" in printed and "report:" in printed
+    # a second run finds every stage done and only prints the summary again
+    assert main(["demo", "--out", str(out), "--quick", "--no-progress"]) == 0
+    again = capsys.readouterr().out
+    assert again.count("skipped") == 7
