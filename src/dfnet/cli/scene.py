@@ -29,6 +29,8 @@ class MakeSceneOptions:
     """Replace an existing folder."""
     device: str = arg("cpu", help="torch device for the ray caster ('cpu', 'cuda'); bytes are reproducible per device")
     """Torch device of the ray caster."""
+    threads: int = arg(1, help="torch CPU threads while rendering (1 is fastest on a busy shared machine)")
+    """Intra-op CPU threads."""
 
 
 def run_make_scene(opts: MakeSceneOptions) -> int:
@@ -40,6 +42,7 @@ def run_make_scene(opts: MakeSceneOptions) -> int:
     with tqdm(total=total, unit="frame", desc="make-scene") as bar:
         out = make_scene(opts.out, height=opts.height, width=opts.width, n_train=opts.n_train, n_test=opts.n_test,
                          n_unlabeled=opts.n_unlabeled, seed=opts.seed, overwrite=opts.overwrite, device=opts.device,
+                         threads=opts.threads,
                          progress=bar.update)
     print(out)
     return 0

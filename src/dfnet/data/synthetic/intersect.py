@@ -147,18 +147,48 @@ def bounding_sphere(prim: Primitive) -> tuple[tuple[float, float, float], float]
     raise TypeError(f"unknown primitive {prim!r}")
 
 
-def _candidates(o: Tensor, d: Tensor, prim: Primitive, t_max: Tensor) -> Tensor:
-    """Indices of rays that may hit ``prim`` before ``t_max`` (bounding-sphere test). Shape: -> (M,)."""
-    c, r = bounding_sphere(prim)
-    oc = torch.tensor(c, device=o.device, dtype=o.dtype) - o
-    a = (d * d).sum(1)
+def _near(o: Tensor, d: Tensor, dd: Tensor, center, radius: float, t_max: Tensor) -> Tensor:
+    """Indices of rays passing within ``radius`` of ``center`` somewhere in t in (0, t_max). Shape: -> (M,).
+
+    ``dd`` is (d * d).sum(1), precomputed."""
+    oc = torch.as_tensor(center, device=o.device, dtype=o.dtype) - o
     b = (oc * d).sum(1)
-    cc = (oc * oc).sum(1)
-    disc = b * b - a * (cc - r * r)  # >= 0 where the line passes within r of the centre
+    disc = b * b - dd * ((oc * oc).sum(1) - radius * radius)  # >= 0 where the line passes within radius
     sq = disc.clamp_min(0).sqrt()
-    t_enter = (b - sq) / a
-    t_exit = (b + sq) / a
-    return ((disc >= 0) & (t_exit > 0) & (t_enter < t_max)).nonzero()[:, 0]
+    return ((disc >= 0) & (b + sq > 0) & (b - sq < t_max * dd)).nonzero()[:, 0]
+
+
+def _merged(a: tuple, b: tuple) -> tuple:
+    """The smallest sphere holding spheres a and b, each (centre tuple, radius)."""
+    (ca, ra), (cb, rb) = a, b
+    dist = math.dist(ca, cb)
+    if dist + rb <= ra:
+        return a
+    if dist + ra <= rb:
+        return b
+    r = (dist + ra + rb) / 2
+    w = (r - ra) / dist
+    return tuple(x + w * (y - x) for x, y in zip(ca, cb, strict=True)), r
+
+
+def clusters(prims: tuple[Primitive, ...], max_radius: float = 1.2) -> list[tuple[tuple, float, list[int]]]:
+    """Group nearby primitives under shared bounding spheres (greedy agglomeration).
+
+    Returns [(centre, radius, member indices)]; used to cull rays cheaply."""
+    groups = [(*bounding_sphere(p), [i]) for i, p in enumerate(prims)]
+    while len(groups) > 1:
+        best = None
+        for i in range(len(groups)):
+            for j in range(i + 1, len(groups)):
+                c, r = _merged(groups[i][:2], groups[j][:2])
+                if r <= max_radius and (best is None or r < best[0]):
+                    best = (r, i, j, c)
+        if best is None:
+            break
+        r, i, j, c = best
+        merged = (c, r, groups[i][2] + groups[j][2])
+        groups = [g for k, g in enumerate(groups) if k not in (i, j)] + [merged]
+    return groups
 
 
 def _intersect_exact(o: Tensor, d: Tensor, prim: Primitive) -> tuple[Tensor, Tensor, Tensor]:
@@ -172,41 +202,64 @@ def _intersect_exact(o: Tensor, d: Tensor, prim: Primitive) -> tuple[Tensor, Ten
     raise TypeError(f"unknown primitive {prim!r}")
 
 
-def _intersect(o: Tensor, d: Tensor, prim: Primitive, t_max: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Exact intersection on the rays that pass the culling test: (indices (M,), t, normal, local)."""
-    idx = _candidates(o, d, prim, t_max)
-    t, n, loc = _intersect_exact(o[idx], d[idx], prim)
-    return idx, t, n, loc
+def cast_primitives(o: Tensor, d: Tensor, prims: tuple[Primitive, ...], t: Tensor, normal: Tensor, local: Tensor,
+                    prim_id: Tensor, candidates: list[Tensor] | None = None) -> None:
+    """Update the nearest-hit record (t, normal, local, prim_id), in place, with the layout primitives.
+
+    ``candidates[i]`` (optional) lists the only rays that can hit primitive i (e.g. from its projected
+    bounding sphere); without it rays are culled by bounding spheres of primitive clusters."""
+    if candidates is not None:
+        for i, j in enumerate(candidates):
+            if j.numel():
+                _update(o, d, prims, i, j, t, normal, local, prim_id)
+        return
+    dd = (d * d).sum(1)
+    for centre, radius, members in clusters(prims):
+        idx = _near(o, d, dd, centre, radius, t)
+        if idx.numel() == 0:
+            continue
+        oi, di, ddi = o[idx], d[idx], dd[idx]
+        for i in members:
+            c, r = bounding_sphere(prims[i])
+            sub = _near(oi, di, ddi, c, r, t[idx])
+            if sub.numel():
+                _update(o, d, prims, i, idx[sub], t, normal, local, prim_id)
 
 
-def cast(o: Tensor, d: Tensor, prims: tuple[Primitive, ...], occluder: tuple[Tensor, Tensor] | None = None) -> Hit:
-    """Nearest hit of rays starting inside the room. ``occluder`` is per-ray (centre (N, 3), radius (N,))."""
+def _update(o, d, prims, i: int, j: Tensor, t: Tensor, normal: Tensor, local: Tensor, prim_id: Tensor) -> None:
+    ti, ni, li = _intersect_exact(o[j], d[j], prims[i])
+    closer = ti < t[j]
+    sel = j[closer]
+    t[sel] = ti[closer]
+    normal[sel] = ni[closer]
+    local[sel] = li[closer]
+    prim_id[sel] = 6 + i
+
+
+def cast(o: Tensor, d: Tensor, prims: tuple[Primitive, ...], candidates: list[Tensor] | None = None,
+         occluder: tuple[Tensor, Tensor, Tensor] | None = None) -> Hit:
+    """Nearest hit of rays starting inside the room.
+
+    ``candidates``: see :func:`cast_primitives`. ``occluder`` = (ray indices (M,), centres (M, 3),
+    radii (M,)): a transient sphere seen only by those rays."""
     t, face, normal = room_exit(o, d)
     prim_id = face
     local = o + t[:, None] * d
-    for i, prim in enumerate(prims):
-        idx, ti, ni, li = _intersect(o, d, prim, t)
-        closer = ti < t[idx]
-        sel = idx[closer]
+    cast_primitives(o, d, prims, t, normal, local, prim_id, candidates)
+    if occluder is not None and occluder[0].numel():
+        j = occluder[0]
+        ti, ni, li = intersect_sphere(o[j], d[j], occluder[1], occluder[2])
+        closer = ti < t[j]
+        sel = j[closer]
         t[sel] = ti[closer]
         normal[sel] = ni[closer]
         local[sel] = li[closer]
-        prim_id[sel] = 6 + i
-    if occluder is not None:
-        ti, ni, li = intersect_sphere(o, d, occluder[0], occluder[1])
-        closer = ti < t
-        t = torch.where(closer, ti, t)
-        normal = torch.where(closer[:, None], ni, normal)
-        local = torch.where(closer[:, None], li, local)
-        prim_id = torch.where(closer, torch.full_like(prim_id, -1), prim_id)
+        prim_id[sel] = -1
     return Hit(t=t, normal=normal, prim=prim_id, local=local)
 
 
-def occluded(o: Tensor, d: Tensor, prims: tuple[Primitive, ...]) -> Tensor:
-    """(N,) bool: does any layout primitive block the segment o + t d, t in (EPS, 1)?"""
-    blocked = torch.zeros(o.shape[0], dtype=torch.bool, device=o.device)
-    one = torch.ones_like(o[:, 0])
-    for prim in prims:
-        idx, t, _, _ = _intersect(o, d, prim, one)
-        blocked[idx[t < 1.0]] = True
-    return blocked
+def first_primitive_hit(o: Tensor, d: Tensor, prims: tuple[Primitive, ...]) -> Tensor:
+    """(N,) ray parameter of the nearest layout primitive (inf where none; the room is ignored)."""
+    t = _inf(o)
+    cast_primitives(o, d, prims, t, torch.zeros_like(o), torch.zeros_like(o), torch.zeros_like(t, dtype=torch.long))
+    return t

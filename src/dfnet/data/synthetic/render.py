@@ -1,8 +1,9 @@
-"""Render linear colour and depth of the room from pinhole cameras (pure torch, chunked over rays).
+"""Render linear colour and depth of the room from pinhole cameras (pure torch, chunked over frames).
 
 Shading is view-independent (Lambertian): albedo x (sky-dome ambient with corner occlusion + point
-lights with hard shadows) + emission, so every surface point has one colour in every view before the
-camera's exposure is applied.
+lights with shadow-mapped soft shadows) + emission, so every surface point has one colour in every
+view before the camera's exposure is applied. Rays are tested only against the primitives whose
+projected bounding sphere covers their pixel, which keeps the cost near one test per pixel.
 """
 
 from __future__ import annotations
@@ -13,9 +14,10 @@ import torch
 from torch import Tensor
 
 from dfnet.data.synthetic.furniture import FURNITURE
-from dfnet.data.synthetic.intersect import Hit, cast, occluded
+from dfnet.data.synthetic.intersect import Hit, bounding_sphere, cast
 from dfnet.data.synthetic.layout import LIGHTS, ROOM_HI, ROOM_LO, Primitive
 from dfnet.data.synthetic.noise import NoiseBank, grooves, hsv_to_rgb
+from dfnet.data.synthetic.shadows import ShadowMap, visibility
 from dfnet.data.synthetic.surfaces import ROOM_SURFACES, Surf
 from dfnet.geometry import camera_rays, pixel_grid
 
@@ -32,7 +34,7 @@ class Occluders:
     """(B,) hue in [0, 1) of each occluder."""
 
 
-def _albedo(hit: Hit, p: Tensor, prims: tuple[Primitive, ...], bank: NoiseBank, occ_hue: Tensor | None):
+def _albedo(hit: Hit, p: Tensor, prims: tuple[Primitive, ...], bank: NoiseBank, hue_of: Tensor | None):
     albedo = torch.zeros_like(p)
     emission = torch.zeros_like(p)
     fns = list(ROOM_SURFACES) + [FURNITURE[q.material] for q in prims]
@@ -44,15 +46,15 @@ def _albedo(hit: Hit, p: Tensor, prims: tuple[Primitive, ...], bank: NoiseBank, 
         albedo[idx] = a
         emission[idx] = e
     idx = (hit.prim == -1).nonzero()[:, 0]
-    if idx.numel() and occ_hue is not None:
-        h = occ_hue[idx]
+    if idx.numel() and hue_of is not None:
+        h = hue_of[idx]
         stripes = grooves(hit.local[idx, 2] + 0.3 * h, 0.06, 0.025, soft=0.01)
         albedo[idx] = hsv_to_rgb(h, torch.full_like(h, 0.75), 0.55 - 0.35 * stripes)
     return albedo, emission
 
 
-def _irradiance(p: Tensor, n: Tensor, prims: tuple[Primitive, ...], shadows: bool) -> Tensor:
-    """(N,) light arriving at surface points with normals n."""
+def irradiance(p: Tensor, n: Tensor, shadow_maps: tuple[ShadowMap, ...] | None) -> Tensor:
+    """(N,) light arriving at surface points p (N, 3) with unit normals n (N, 3)."""
     lo = torch.tensor(ROOM_LO, device=p.device, dtype=p.dtype)
     hi = torch.tensor(ROOM_HI, device=p.device, dtype=p.dtype)
     dist = torch.cat([p - lo, hi - p], dim=1)  # (N, 6) distance to each room face
@@ -61,35 +63,54 @@ def _irradiance(p: Tensor, n: Tensor, prims: tuple[Primitive, ...], shadows: boo
         dk = dist[:, k]
         ao = ao * torch.where(dk < 2e-3, torch.ones_like(dk), 1 - 0.35 * torch.exp(-dk / 0.25))
     irr = (0.22 + 0.06 * n[:, 2]) * ao
-    for lx, ly, lz, power in LIGHTS:
+    for k, (lx, ly, lz, power) in enumerate(LIGHTS):
         to_light = torch.tensor((lx, ly, lz), device=p.device, dtype=p.dtype) - p
         d2 = (to_light * to_light).sum(1)
         cos = ((to_light * n).sum(1) / d2.sqrt()).clamp_min(0)
         lit = power * cos / (1.0 + d2 / 3.0)
-        if shadows:
-            lit = torch.where(occluded(p + 2e-3 * n, to_light, prims), torch.zeros_like(lit), lit)
+        if shadow_maps is not None:
+            lit = lit * visibility(shadow_maps[k], p)
         irr = irr + lit
     return irr
 
 
-def render_rays(
-    origins: Tensor,
-    dirs: Tensor,
-    prims: tuple[Primitive, ...],
-    bank: NoiseBank,
-    occluder: tuple[Tensor, Tensor, Tensor] | None = None,
-    shadows: bool = True,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Linear colour, ray parameter and hit id of rays from inside the room.
+def _frame_pixels(hw: tuple[int, int], frame: int, u0: int, u1: int, v0: int, v1: int, device) -> Tensor:
+    h, w = hw
+    rows = torch.arange(v0, v1, device=device)
+    cols = torch.arange(u0, u1, device=device)
+    return (frame * h * w + rows[:, None] * w + cols[None, :]).reshape(-1)
 
-    Shape: origins, dirs (N, 3); occluder per ray (centre (N, 3), radius (N,), hue (N,)) ->
-    colour (N, 3) linear, t (N,), prim id (N,) (see :class:`intersect.Hit`).
-    """
-    hit = cast(origins, dirs, prims, None if occluder is None else occluder[:2])
-    p = origins + hit.t[:, None] * dirs
-    albedo, emission = _albedo(hit, p, prims, bank, None if occluder is None else occluder[2])
-    colour = albedo * _irradiance(p, hit.normal, prims, shadows)[:, None] + emission
-    return colour, hit.t, hit.prim
+
+def projected_candidates(world_from_cam: Tensor, intrinsics: Tensor, hw: tuple[int, int], center, radius: float,
+                         near: float = 1e-3) -> Tensor:
+    """Flat ray indices (frame-major, row-major pixels) whose pixel may see the sphere (centre, radius).
+
+    Conservative: the pixel rectangle bounding x/z and y/z over the sphere's bounding box. Shape:
+    world_from_cam (B, 3, 4) OpenCV axes, intrinsics (B, 4) -> (M,) int64."""
+    h, w = hw
+    c = torch.as_tensor(center, dtype=world_from_cam.dtype, device=world_from_cam.device)
+    rot, t = world_from_cam[:, :, :3], world_from_cam[:, :, 3]
+    pc = ((c - t)[:, None, :] @ rot)[:, 0]  # (B, 3) centre in camera coordinates
+    out = []
+    for b in range(pc.shape[0]):
+        x, y, z = (float(v) for v in pc[b])
+        fx, fy, cx, cy = (float(v) for v in intrinsics[b])
+        if z + radius <= near:
+            continue
+        if z - radius <= near:
+            out.append(_frame_pixels(hw, b, 0, w, 0, h, world_from_cam.device))
+            continue
+        xs = [(x + sx * radius) / (z + sz * radius) for sx in (-1, 1) for sz in (-1, 1)]
+        ys = [(y + sy * radius) / (z + sz * radius) for sy in (-1, 1) for sz in (-1, 1)]
+        u0 = max(0, int(fx * min(xs) + cx - 1))
+        u1 = min(w, int(fx * max(xs) + cx + 2))
+        v0 = max(0, int(fy * min(ys) + cy - 1))
+        v1 = min(h, int(fy * max(ys) + cy + 2))
+        if u0 < u1 and v0 < v1:
+            out.append(_frame_pixels(hw, b, u0, u1, v0, v1, world_from_cam.device))
+    if not out:
+        return torch.zeros(0, dtype=torch.long, device=world_from_cam.device)
+    return torch.cat(out)
 
 
 def render_frames(
@@ -99,28 +120,44 @@ def render_frames(
     prims: tuple[Primitive, ...],
     bank: NoiseBank,
     occluders: Occluders | None = None,
+    shadow_maps: tuple[ShadowMap, ...] | None = None,
     chunk_rays: int = 1 << 18,
-    shadows: bool = True,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """Render frames with OpenCV-axis poses.
+    """Render frames with OpenCV-axis poses, a few frames at a time.
 
     Shape: world_from_cam (B, 3, 4); intrinsics (B, 4) (fx, fy, cx, cy) -> linear colour (B, H, W, 3),
     depth along the optical axis (B, H, W) in metres, hit id (B, H, W) (-1: the transient occluder).
     """
     h, w = hw
-    b = world_from_cam.shape[0]
-    pix = pixel_grid(h, w, device=world_from_cam.device, dtype=world_from_cam.dtype)
-    origins, dirs = camera_rays(world_from_cam, intrinsics, pix, convention="opencv")  # z_cam = 1: t is depth
-    origins, dirs = origins.reshape(-1, 3), dirs.reshape(-1, 3)
-    occ = None
-    if occluders is not None:
-        occ = tuple(x.repeat_interleave(h * w, dim=0) for x in (occluders.center, occluders.radius, occluders.hue))
+    per = max(1, chunk_rays // (h * w))
     colours, depths, ids = [], [], []
-    for start in range(0, origins.shape[0], chunk_rays):
-        sl = slice(start, start + chunk_rays)
-        c, t, pid = render_rays(origins[sl], dirs[sl], prims, bank, None if occ is None else tuple(x[sl] for x in occ),
-                                shadows=shadows)
+    for start in range(0, world_from_cam.shape[0], per):
+        sl = slice(start, start + per)
+        occ = None if occluders is None else Occluders(occluders.center[sl], occluders.radius[sl], occluders.hue[sl])
+        c, t, pid = _render_chunk(world_from_cam[sl], intrinsics[sl], hw, prims, bank, occ, shadow_maps)
         colours.append(c)
         depths.append(t)
         ids.append(pid)
-    return (torch.cat(colours).reshape(b, h, w, 3), torch.cat(depths).reshape(b, h, w), torch.cat(ids).reshape(b, h, w))
+    return torch.cat(colours), torch.cat(depths), torch.cat(ids)
+
+
+def _render_chunk(world_from_cam, intrinsics, hw, prims, bank, occluders, shadow_maps):
+    h, w = hw
+    b = world_from_cam.shape[0]
+    pix = pixel_grid(h, w, device=world_from_cam.device, dtype=world_from_cam.dtype)
+    origins, dirs = camera_rays(world_from_cam, intrinsics, pix, convention="opencv")  # z_cam = 1: t is depth
+    o, d = origins.reshape(-1, 3), dirs.reshape(-1, 3)
+    cands = [projected_candidates(world_from_cam, intrinsics, hw, *bounding_sphere(q)) for q in prims]
+    occ, hue_of = None, None
+    if occluders is not None:
+        frames = (occluders.radius > 0).nonzero()[:, 0]
+        if frames.numel():
+            idx = torch.cat([_frame_pixels(hw, int(f), 0, w, 0, h, o.device) for f in frames])
+            frame_of = idx // (h * w)
+            occ = (idx, occluders.center[frame_of], occluders.radius[frame_of])
+            hue_of = occluders.hue.repeat_interleave(h * w)
+    hit = cast(o, d, prims, cands, occ)
+    p = o + hit.t[:, None] * d
+    albedo, emission = _albedo(hit, p, prims, bank, hue_of)
+    colour = albedo * irradiance(p, hit.normal, shadow_maps)[:, None] + emission
+    return colour.reshape(b, h, w, 3), hit.t.reshape(b, h, w), hit.prim.reshape(b, h, w)

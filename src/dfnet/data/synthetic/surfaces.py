@@ -77,9 +77,8 @@ def wall_west(s: Surf) -> Shaded:
     """Striped wallpaper with a small diamond motif."""
     u, v = s.p[:, 1], s.p[:, 2]
     stripe = torch.remainder(u, 0.3) < 0.15
-    a = _paint(s, u, v, (0.36, 0.45, 0.32), 0)
-    c = _paint(s, u, v, (0.72, 0.68, 0.55), 0)
-    col = torch.where(stripe[:, None], a, c)
+    shade = _paint(s, u, v, (1.0, 1.0, 1.0), 0)
+    col = torch.where(stripe[:, None], rgb((0.36, 0.45, 0.32), s.p), rgb((0.72, 0.68, 0.55), s.p)) * shade
     du = torch.remainder(u, 0.3) - 0.225
     dv = torch.remainder(v, 0.3) - 0.15
     diamond = 1 - smoothstep(0.035, 0.045, du.abs() + dv.abs())

@@ -67,8 +67,8 @@ def camera_path(n: int, spec: PathSpec, rng: np.random.Generator) -> np.ndarray:
     return pose
 
 
-TRAIN_PATH = PathSpec(freq=(2, 3), amp=(1.3, 0.95), turns=4.0)
-"""The training sequence: a wide Lissajous covering the free floor, four turns."""
+TRAIN_PATH = PathSpec(freq=(4, 5), amp=(1.3, 0.95), turns=7.0)
+"""The training sequence: a wide Lissajous covering the free floor, seven turns."""
 TEST_PATH = PathSpec(freq=(3, 2), amp=(1.05, 0.75), center=(0.05, -0.05), height=(1.45, 0.15, 2), turns=-2.0,
                      yaw_wobble_deg=15.0, pitch_deg=(-12.0, 8.0), roll_deg=3.0)
 """The test sequence: another curve inside the training area, turning the other way."""

@@ -27,9 +27,10 @@ import torch
 from PIL import Image
 
 from dfnet.data.synthetic import exposure as ex
-from dfnet.data.synthetic.layout import ROOM_HI, ROOM_LO, default_layout
+from dfnet.data.synthetic.layout import LIGHTS, ROOM_HI, ROOM_LO, default_layout
 from dfnet.data.synthetic.noise import NoiseBank
 from dfnet.data.synthetic.render import Occluders, render_frames
+from dfnet.data.synthetic.shadows import build_shadow_map
 from dfnet.data.synthetic.trajectory import TEST_PATH, TRAIN_PATH, UNLABELED_PATH, camera_path, nearest_distances
 from dfnet.errors import ConfigError
 
@@ -60,7 +61,7 @@ def intrinsics_text(fx: float, fy: float, cx: float, cy: float) -> str:
     return "".join("".join(f"{x: .8e}\t" for x in row) + "\n" for row in k)
 
 
-def _write_sequence(folder: Path, poses: np.ndarray, gains, gammas, tr: ex.Transients, hw, intr, prims, bank,
+def _write_sequence(folder: Path, poses: np.ndarray, gains, gammas, tr: ex.Transients, hw, intr, prims, bank, maps,
                     device, chunk_frames: int, progress: Callable[[int], None] | None) -> None:
     folder.mkdir()
     n = poses.shape[0]
@@ -74,15 +75,15 @@ def _write_sequence(folder: Path, poses: np.ndarray, gains, gammas, tr: ex.Trans
             radius=torch.tensor(tr.radius[sl], dtype=torch.float32, device=device),
             hue=torch.tensor(tr.hue[sl], dtype=torch.float32, device=device),
         )
-        colour, depth, _ = render_frames(pose_t, k_t, hw, prims, bank, occ)
+        colour, depth, _ = render_frames(pose_t, k_t, hw, prims, bank, occ, shadow_maps=maps)
         colour, depth = colour.cpu().numpy(), depth.cpu().numpy()
         for j in range(colour.shape[0]):
             i = start + j
             stem = folder / f"frame-{i:06d}"
             rgb = ex.apply_exposure(colour[j], float(gains[i]), float(gammas[i]))
-            Image.fromarray(rgb).save(f"{stem}.color.png", format="PNG")
+            Image.fromarray(rgb).save(f"{stem}.color.png", format="PNG", compress_level=1)
             mm = np.where(np.isfinite(depth[j]), np.round(depth[j] * 1000.0), 0).clip(0, 65535).astype(np.uint16)
-            Image.fromarray(mm).save(f"{stem}.depth.png", format="PNG")
+            Image.fromarray(mm).save(f"{stem}.depth.png", format="PNG", compress_level=1)
             Path(f"{stem}.pose.txt").write_bytes(pose_text(poses[i]).encode("ascii"))
             if progress is not None:
                 progress(1)
@@ -99,13 +100,17 @@ def make_scene(
     seed: int = 0,
     overwrite: bool = False,
     device: str | torch.device = "cpu",
+    threads: int | None = 1,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
     """Render the embedded synthetic room into ``out`` (7-Scenes layout) and return ``out``.
 
     Deterministic: the same arguments give byte-identical files (on the same device). ``out`` may be
     missing or an empty folder; an existing non-empty folder is replaced only with ``overwrite``.
-    ``progress`` is called with 1 after every written frame.
+    ``progress`` is called with 1 after every written frame. ``threads`` caps torch's intra-op CPU
+    threads while rendering (restored afterwards; None keeps the current setting): the ray caster runs
+    many medium-sized ops, and on a shared, oversubscribed machine OpenMP's spinning threads made two
+    threads about 15x slower than one.
     """
     out = Path(out)
     if min(height, width) < 4 or min(n_train, n_test) < 1 or n_unlabeled < 0:
@@ -116,10 +121,12 @@ def make_scene(
     t0 = time.perf_counter()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+    prev_threads = torch.get_num_threads()
     try:
+        if threads is not None and torch.device(device).type == "cpu":
+            torch.set_num_threads(threads)
         info = _build(tmp, height, width, {"train": n_train, "test": n_test, "unlabeled": n_unlabeled}, seed,
                       torch.device(device), progress)
-        info["generation_seconds"] = round(time.perf_counter() - t0, 3)
         (tmp / "scene.json").write_text(json.dumps(info, indent=1) + "\n")
         os.chmod(tmp, 0o755)
         if out.exists():
@@ -132,6 +139,8 @@ def make_scene(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        torch.set_num_threads(prev_threads)
     logger.info("wrote %s in %.1f s", out, time.perf_counter() - t0)
     return out
 
@@ -142,6 +151,7 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
     (root / "camera-intrinsics.txt").write_text(intrinsics_text(*intr))
     prims = default_layout()
     bank = NoiseBank(seed, device=device)
+    maps = tuple(build_shadow_map(light[:3], prims, max(256, 3 * height), device) for light in LIGHTS)
     sequences, centres = {}, {}
     for split, prefix, number, path, exp_range in SEQUENCES:
         n = counts[split]
@@ -152,7 +162,7 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
         gains, gammas = ex.exposure_schedule(n, exp_range, np.random.default_rng([seed, number, 2]))
         tr = ex.draw_transients(n, TRANSIENT_FRACTION, np.random.default_rng([seed, number, 3]))
         folder = f"seq-{number:02d}"
-        _write_sequence(root / folder, poses, gains, gammas, tr, (height, width), intr, prims, bank, device,
+        _write_sequence(root / folder, poses, gains, gammas, tr, (height, width), intr, prims, bank, maps, device,
                         max(1, (1 << 18) // (height * width)), progress)
         centres[split] = poses[:, :3, 3]
         sequences[split] = {
