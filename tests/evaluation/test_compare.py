@@ -100,3 +100,28 @@ def test_cli_reports_data_errors_without_traceback(tmp_path, capsys):
     write_poses(tmp_path / "gt.txt", random_poses(1))
     code = main(["eval-poses", "--pred", str(tmp_path / "bad.txt"), "--gt", str(tmp_path / "gt.txt")])
     assert code == 2 and "bad.txt:1" in capsys.readouterr().err
+
+
+def test_dataset_folder_as_ground_truth(tmp_path, capsys):
+    from dfnet.data.loading import load_scene
+    from tests.training.apr_fakes import make_floor_scene
+
+    data = make_floor_scene(tmp_path / "scene", n_train=3, n_test=5)
+    scene = load_scene(data)
+    idx = scene.split("test")
+    gt = np.asarray(scene.world_from_cam)[idx]
+    pred = noisy(gt, seed=8)
+    names = [scene.names[i] for i in idx]
+    write_poses(tmp_path / "pred.txt", pred[::-1], "ace", [n.replace("/", "-") for n in names][::-1])
+    args = ["eval-poses", "--pred", str(tmp_path / "pred.txt"), "--format", "ace", "--gt", str(data),
+            "--gt-format", "scene", "--json", "--errors-out", str(tmp_path / "err.txt")]
+    assert main(args) == 0
+    got = json.loads(capsys.readouterr().out)
+    t, r = independent_errors(pred, gt)
+    assert got["n"] == 5 and abs(got["median_t_m"] - np.median(t)) < 1e-9 and abs(got["mean_r_deg"] - r.mean()) < 1e-6
+    rows = [ln.split() for ln in (tmp_path / "err.txt").read_text().splitlines()[1:]]
+    assert [x[0] for x in rows] == names
+    np.testing.assert_allclose([float(x[1]) for x in rows], t, atol=1e-12)
+    # the train split has other frames: every one of them is reported missing
+    assert main(args[:-3] + ["--split", "train"]) == 2
+    assert "3 ground-truth frame(s) have no prediction" in capsys.readouterr().err

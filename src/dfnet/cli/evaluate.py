@@ -11,16 +11,19 @@ from dfnet.cli.args import arg
 from dfnet.cli.main import Command
 
 Fmt = Literal["12col", "tum", "ace", "mapfree"]
+GtFmt = Literal["12col", "tum", "ace", "mapfree", "scene"]
 
 
 @dataclass(frozen=True)
 class EvalPosesOptions:
     pred: Path = arg(help="predicted poses, one frame per line")
-    gt: Path = arg(help="ground-truth poses")
+    gt: Path = arg(help="ground-truth poses (a pose file, or a dataset folder with --gt-format scene)")
     format: Fmt = arg("12col", help="format of --pred (12col: name? + camera-to-world 3x4 row-major)")
-    gt_format: Fmt | None = arg(None, help="format of --gt (default: same as --format)")
+    gt_format: GtFmt | None = arg(None, help="format of --gt (default: same as --format); scene: a dataset folder")
+    split: str = arg("test", help="split of the dataset used as ground truth with --gt-format scene")
     json: bool = arg(False, help="print the metrics as JSON (the keys of `dfnet eval`)")
     outdoor: bool = arg(False, help="add the outdoor thresholds (0.25m/2deg, 0.5m/5deg, 5m/10deg)")
+    errors_out: Path | None = arg(None, help="also write per-frame errors here (name t_err_m r_err_deg)")
 
 
 def format_summary(s: dict) -> str:
@@ -31,9 +34,11 @@ def format_summary(s: dict) -> str:
 
 
 def run_eval_poses(o: EvalPosesOptions) -> int:
-    from dfnet.evaluation.compare import evaluate_pose_files
+    from dfnet.evaluation.compare import evaluate_matched, write_frame_errors
 
-    s = evaluate_pose_files(o.pred, o.gt, o.format, o.gt_format, outdoor=o.outdoor)
+    m, s = evaluate_matched(o.pred, o.gt, o.format, o.gt_format, split=o.split, outdoor=o.outdoor)
+    if o.errors_out is not None:
+        write_frame_errors(m, o.errors_out)
     print(json.dumps(s, indent=2) if o.json else format_summary(s))
     return 0
 

@@ -19,12 +19,16 @@ from typing import Literal
 import numpy as np
 import torch
 
+from dfnet.atomic import atomic_write_text
 from dfnet.errors import DataError
 from dfnet.evaluation.metrics import summarize_errors
 from dfnet.evaluation.posefiles import PoseFile, PoseFormat, read_poses
 from dfnet.geometry import pose_errors
 
 log = logging.getLogger(__name__)
+
+GtFormat = Literal["12col", "tum", "ace", "mapfree", "scene"]
+"""Ground-truth formats: the pose-file formats, or ``scene`` (a dataset folder and a split)."""
 
 
 @dataclass(frozen=True)
@@ -115,21 +119,67 @@ def match_pose_files(pred: PoseFile, gt: PoseFile) -> MatchedErrors:
     )
 
 
+OUTDOOR_SCENE_FORMATS = ("cambridge", "cambridge_dsac")
+"""Dataset formats whose scenes get the outdoor thresholds automatically."""
+
+
+def scene_ground_truth(path: str | Path, split: str = "test") -> tuple[PoseFile, bool]:
+    """The camera-to-world poses (raw frame) and names of a dataset split, as a :class:`PoseFile`.
+
+    Also returns whether the dataset is outdoor (Cambridge-style). Any layout ``load_scene`` reads.
+    """
+    from dfnet.data.loading import load_scene  # the data layer, only when a dataset is the ground truth
+
+    scene = load_scene(path, skip_missing=True)
+    idx = scene.split(split)
+    pf = PoseFile(Path(path), "scene", np.asarray(scene.world_from_cam)[idx], tuple(scene.names[i] for i in idx))
+    return pf, scene.format in OUTDOOR_SCENE_FORMATS
+
+
+def evaluate_matched(
+    pred: str | Path,
+    gt: str | Path,
+    format: PoseFormat = "12col",
+    gt_format: GtFormat | None = None,
+    *,
+    split: str = "test",
+    outdoor: bool = False,
+) -> tuple[MatchedErrors, dict]:
+    """:func:`evaluate_pose_files` that also returns the per-frame errors."""
+    pf = read_poses(pred, format)
+    if gt_format == "scene":
+        gf, scene_outdoor = scene_ground_truth(gt, split)
+        outdoor = outdoor or scene_outdoor
+    else:
+        gf = read_poses(gt, gt_format or format)
+    m = match_pose_files(pf, gf)
+    log.info("matched %d frames of %s to %s by %s", len(m.t_err_m), pred, gt, m.matched_by)
+    return m, summarize_errors(m.t_err_m, m.r_err_deg, outdoor=outdoor)
+
+
 def evaluate_pose_files(
     pred: str | Path,
     gt: str | Path,
     format: PoseFormat = "12col",
-    gt_format: PoseFormat | None = None,
+    gt_format: GtFormat | None = None,
     *,
+    split: str = "test",
     outdoor: bool = False,
 ) -> dict:
     """Median/mean errors and threshold accuracies of the poses in ``pred`` against ``gt``.
 
-    ``gt_format`` defaults to ``format``. Returns the keys of ``dfnet eval``: ``median_t_m``,
-    ``median_r_deg``, ``mean_t_m``, ``mean_r_deg``, ``acc``, ``n``.
+    ``gt_format`` defaults to ``format``; ``"scene"`` means ``gt`` is a dataset folder (any layout
+    :func:`dfnet.data.loading.load_scene` reads) whose ``split`` is the ground truth (outdoor
+    thresholds are then added for Cambridge-style scenes). Returns the keys of ``dfnet eval``:
+    ``median_t_m``, ``median_r_deg``, ``mean_t_m``, ``mean_r_deg``, ``acc``, ``n``.
     """
-    pf = read_poses(pred, format)
-    gf = read_poses(gt, gt_format or format)
-    m = match_pose_files(pf, gf)
-    log.info("matched %d frames of %s to %s by %s", len(m.t_err_m), pred, gt, m.matched_by)
-    return summarize_errors(m.t_err_m, m.r_err_deg, outdoor=outdoor)
+    return evaluate_matched(pred, gt, format, gt_format, split=split, outdoor=outdoor)[1]
+
+
+def write_frame_errors(m: MatchedErrors, path: str | Path) -> Path:
+    """Per-frame errors as text: ``name t_err_m r_err_deg`` (the row index when matched by order)."""
+    names = m.names if m.names is not None else [str(i) for i in range(len(m.t_err_m))]
+    lines = ["# name t_err_m r_err_deg"] + [f"{n} {float(t)!r} {float(r)!r}"
+                                            for n, t, r in zip(names, m.t_err_m, m.r_err_deg, strict=True)]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+    return Path(path)
