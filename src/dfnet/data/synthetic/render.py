@@ -74,6 +74,21 @@ def irradiance(p: Tensor, n: Tensor, shadow_maps: tuple[ShadowMap, ...] | None) 
     return irr
 
 
+def shade(o: Tensor, d: Tensor, hit: Hit, prims: tuple[Primitive, ...], bank: NoiseBank,
+          shadow_maps: tuple[ShadowMap, ...] | None, hue_of: Tensor | None = None) -> Tensor:
+    """Linear colour (N, 3) of the hits of rays o + t d (N, 3)."""
+    p = o + hit.t[:, None] * d
+    albedo, emission = _albedo(hit, p, prims, bank, hue_of)
+    return albedo * irradiance(p, hit.normal, shadow_maps)[:, None] + emission
+
+
+def render_rays(origins: Tensor, dirs: Tensor, prims: tuple[Primitive, ...], bank: NoiseBank,
+                shadow_maps: tuple[ShadowMap, ...] | None = None) -> tuple[Tensor, Tensor, Tensor]:
+    """Linear colour (N, 3), ray parameter (N,) and hit id (N,) of arbitrary rays (N, 3) from inside the room."""
+    hit = cast(origins, dirs, prims)
+    return shade(origins, dirs, hit, prims, bank, shadow_maps), hit.t, hit.prim
+
+
 def _frame_pixels(hw: tuple[int, int], frame: int, u0: int, u1: int, v0: int, v1: int, device) -> Tensor:
     h, w = hw
     rows = torch.arange(v0, v1, device=device)
@@ -157,7 +172,5 @@ def _render_chunk(world_from_cam, intrinsics, hw, prims, bank, occluders, shadow
             occ = (idx, occluders.center[frame_of], occluders.radius[frame_of])
             hue_of = occluders.hue.repeat_interleave(h * w)
     hit = cast(o, d, prims, cands, occ)
-    p = o + hit.t[:, None] * d
-    albedo, emission = _albedo(hit, p, prims, bank, hue_of)
-    colour = albedo * irradiance(p, hit.normal, shadow_maps)[:, None] + emission
+    colour = shade(o, d, hit, prims, bank, shadow_maps, hue_of)
     return colour.reshape(b, h, w, 3), hit.t.reshape(b, h, w), hit.prim.reshape(b, h, w)

@@ -145,13 +145,19 @@ def make_scene(
     return out
 
 
+def scene_assets(seed: int, height: int, device: str | torch.device = "cpu"):
+    """(primitives, noise bank, shadow maps) that ``make_scene`` renders with for this seed and image height."""
+    prims = default_layout()
+    bank = NoiseBank(seed, device=device)
+    maps = tuple(build_shadow_map(light[:3], prims, max(256, 3 * height), device) for light in LIGHTS)
+    return prims, bank, maps
+
+
 def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: int, device, progress) -> dict:
     f = 585.0 * width / 640.0
     intr = (f, f, width / 2.0, height / 2.0)
     (root / "camera-intrinsics.txt").write_text(intrinsics_text(*intr))
-    prims = default_layout()
-    bank = NoiseBank(seed, device=device)
-    maps = tuple(build_shadow_map(light[:3], prims, max(256, 3 * height), device) for light in LIGHTS)
+    prims, bank, maps = scene_assets(seed, height, device)
     sequences, centres = {}, {}
     for split, prefix, number, path, exp_range in SEQUENCES:
         n = counts[split]
