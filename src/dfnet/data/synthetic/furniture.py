@@ -91,7 +91,7 @@ def bookshelf(s: Surf) -> Shaded:
 
 def sofa(s: Surf) -> Shaded:
     u, v = _face_uv(s)
-    weave = 0.85 + 0.25 * s.bank.fbm(u, v, 32, octaves=3, scale=5.0) + 0.05 * s.bank.noise(u * 80, v * 80, 33)
+    weave = 0.85 + 0.25 * s.bank.fbm(u, v, 32, octaves=3, scale=5.0) + 0.05 * s.bank.noise(u * 30, v * 30, 33)
     seams = (grooves(s.local[:, 1] + 0.95, 0.633, 0.01)).clamp(0, 1)
     col = rgb((0.1, 0.3, 0.32), s.p) * weave[:, None]
     return col * (1 - 0.5 * seams)[:, None], _zeros(s)
@@ -116,7 +116,9 @@ def bin_(s: Surf) -> Shaded:
     ang = torch.atan2(s.local[:, 1], s.local[:, 0])
     ribs = 0.5 + 0.5 * torch.cos(ang * 24)
     col = rgb((0.35, 0.37, 0.4), s.p) * (0.75 + 0.25 * ribs + 0.1 * _triplanar(s, 36, 8.0, 2))[:, None]
-    return col, _zeros(s)
+    r = torch.hypot(s.local[:, 0], s.local[:, 1])
+    inside = (s.n[:, 2] > 0.5).float() * (1 - smoothstep(0.15, 0.155, r))  # the open top: a dark interior
+    return mix(col, rgb((0.06, 0.06, 0.07), s.p).expand_as(col), inside), _zeros(s)
 
 
 def pillar(s: Surf) -> Shaded:

@@ -8,6 +8,7 @@ Detail spans several scales: room-scale paint variation (~1 m), panels and furni
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -39,8 +40,8 @@ def _zeros(s: Surf) -> Tensor:
 def _paint(s: Surf, u: Tensor, v: Tensor, base: tuple[float, float, float], k: int) -> Tensor:
     b = s.bank
     low = b.fbm(u, v, k, octaves=3, scale=0.8)
-    fine = b.noise(u * 60, v * 60, k + 1)
-    shade = 0.82 + 0.3 * low + 0.05 * fine
+    fine = b.noise(u * 25, v * 25, k + 1)
+    shade = 0.82 + 0.3 * low + 0.06 * fine
     return rgb(base, s.p) * shade[:, None]
 
 
@@ -132,7 +133,7 @@ def wall_south(s: Surf) -> Shaded:
     sky = mix(rgb((0.35, 0.55, 0.9), s.p).expand_as(col), rgb((0.9, 0.92, 0.95), s.p).expand_as(col),
               smoothstep(0.45, 0.7, cloud) * 0.8 + 0.2 * (2.0 - v))
     col = mix(col, torch.zeros_like(col), glass)
-    return col, sky * (1.6 * glass)[:, None]
+    return col, sky * (0.8 * glass)[:, None]
 
 
 def _landscape(s: Surf, u: Tensor, v: Tensor) -> Tensor:
@@ -147,18 +148,43 @@ def _landscape(s: Surf, u: Tensor, v: Tensor) -> Tensor:
     return mix(col, rgb((1.0, 0.9, 0.5), s.p).expand_as(col), sun)
 
 
+def _clock(s: Surf, col: Tensor, u: Tensor, v: Tensor, cu: float, cv: float, radius: float) -> Tensor:
+    """A round wall clock: white face, dark rim, hour ticks and two hands."""
+    du, dv = u - cu, v - cv
+    r = torch.hypot(du, dv)
+    ang = torch.atan2(dv, du)
+    n = u.shape[0]
+    face = mix(col, rgb((0.8, 0.78, 0.72), s.p).expand(n, 3), 1 - smoothstep(radius - 0.005, radius, r))
+    rim = smoothstep(radius - 0.025, radius - 0.018, r) * (1 - smoothstep(radius - 0.005, radius, r))
+    ticks = (torch.cos(ang * 12) > 0.96).float() * smoothstep(radius * 0.7, radius * 0.75, r) * (r < radius * 0.85)
+    hands = torch.zeros_like(r)
+    for a, length in ((1.1, 0.5), (2.6, 0.75)):
+        along = du * math.cos(a) + dv * math.sin(a)
+        across = -du * math.sin(a) + dv * math.cos(a)
+        hands = hands + (along > 0) * (along < radius * length) * (1 - smoothstep(0.006, 0.01, across.abs()))
+    dark = (rim + ticks + hands).clamp(0, 1)
+    return mix(face, rgb((0.05, 0.05, 0.06), s.p).expand(n, 3), dark)
+
+
 def wall_north(s: Surf) -> Shaded:
-    """Warm paint and a framed landscape painting."""
+    """Two-tone paint with a dado rail, a framed landscape painting, a clock and a small photo."""
     u, v = s.p[:, 0], s.p[:, 2]
-    col = _paint(s, u, v, (0.7, 0.6, 0.45), 15)
+    upper = _paint(s, u, v, (0.7, 0.6, 0.45), 15)
+    lower = _paint(s, u, v, (0.45, 0.3, 0.22), 42)
+    col = mix(lower, upper, smoothstep(0.895, 0.905, v))
+    rail = rect(v, v, 0.88, 0.93, -1, 1, soft=0.004)
+    col = mix(col, rgb((0.78, 0.75, 0.68), s.p).expand_as(col) * (0.85 + 0.15 * smoothstep(0.88, 0.93, v))[:, None],
+              rail)
     col = _framed(s, col, u, v, (0.45, 1.65, 1.05, 1.85), _landscape(s, u, v))
+    col = _clock(s, col, u, v, -0.05, 2.0, 0.17)
+    col = _framed(s, col, u, v, (-2.2, -1.75, 1.45, 1.95), _mosaic(s, u * 0.7 + 7.0, v * 0.7, 0.07, 43))
     return _baseboard(s, u, col), _zeros(s)
 
 
 def _wood(s: Surf, along: Tensor, across: Tensor, base: tuple[float, float, float], k: int) -> Tensor:
     b = s.bank
-    streak = b.noise(along * 1.5, across * 40.0, k)
-    ring = 0.5 + 0.5 * torch.sin(across * 90.0 + 6.0 * b.noise(along * 2.0, across * 4.0, k + 1))
+    streak = b.noise(along * 1.5, across * 20.0, k)
+    ring = 0.5 + 0.5 * torch.sin(across * 45.0 + 6.0 * b.noise(along * 2.0, across * 4.0, k + 1))
     shade = 0.75 + 0.3 * streak + 0.12 * ring
     return rgb(base, s.p) * shade[:, None]
 

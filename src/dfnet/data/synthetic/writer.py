@@ -149,7 +149,7 @@ def scene_assets(seed: int, height: int, device: str | torch.device = "cpu"):
     """(primitives, noise bank, shadow maps) that ``make_scene`` renders with for this seed and image height."""
     prims = default_layout()
     bank = NoiseBank(seed, device=device)
-    maps = tuple(build_shadow_map(light[:3], prims, max(256, 3 * height), device) for light in LIGHTS)
+    maps = tuple(build_shadow_map(light[:3], prims, min(1024, max(256, 3 * height)), device) for light in LIGHTS)
     return prims, bank, maps
 
 
