@@ -3,11 +3,12 @@
 Shading is view-independent (Lambertian): albedo x (sky-dome ambient with corner occlusion + point
 lights with shadow-mapped soft shadows) + emission, so every surface point has one colour in every
 view before the camera's exposure is applied. Rays are tested only against the primitives whose
-projected bounding sphere covers their pixel, which keeps the cost near one test per pixel.
+projected bounding box covers their pixel, which keeps the cost near a few tests per pixel.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -15,7 +16,7 @@ from torch import Tensor
 
 from dfnet.data.synthetic.furniture import FURNITURE
 from dfnet.data.synthetic.intersect import Hit, bounding_sphere, cast
-from dfnet.data.synthetic.layout import LIGHTS, ROOM_HI, ROOM_LO, Primitive
+from dfnet.data.synthetic.layout import LIGHTS, ROOM_HI, ROOM_LO, Box, Cylinder, Primitive
 from dfnet.data.synthetic.noise import NoiseBank, grooves, hsv_to_rgb
 from dfnet.data.synthetic.shadows import ShadowMap, visibility
 from dfnet.data.synthetic.surfaces import ROOM_SURFACES, Surf
@@ -96,35 +97,50 @@ def _frame_pixels(hw: tuple[int, int], frame: int, u0: int, u1: int, v0: int, v1
     return (frame * h * w + rows[:, None] * w + cols[None, :]).reshape(-1)
 
 
-def projected_candidates(world_from_cam: Tensor, intrinsics: Tensor, hw: tuple[int, int], center, radius: float,
-                         near: float = 1e-3) -> Tensor:
-    """Flat ray indices (frame-major, row-major pixels) whose pixel may see the sphere (centre, radius).
+def bounding_corners(prim: Primitive) -> Tensor:
+    """(8, 3) corners of a box enclosing the primitive (the box itself for boxes, turned with it)."""
+    if isinstance(prim, Box):
+        a = math.radians(prim.yaw_deg)
+        rot = torch.tensor([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]],
+                           dtype=torch.float64)
+        centre, half = torch.tensor(prim.center, dtype=torch.float64), torch.tensor(prim.half, dtype=torch.float64)
+    else:
+        c, r = bounding_sphere(prim)
+        rot, centre, half = torch.eye(3, dtype=torch.float64), torch.tensor(c, dtype=torch.float64), torch.full((3,), r)
+        if isinstance(prim, Cylinder):
+            half = torch.tensor((prim.radius, prim.radius, (prim.z1 - prim.z0) / 2), dtype=torch.float64)
+    signs = torch.tensor([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=torch.float64)
+    return centre + ((signs * (half + 1e-3)) @ rot.T)
 
-    Conservative: the pixel rectangle bounding x/z and y/z over the sphere's bounding box. Shape:
-    world_from_cam (B, 3, 4) OpenCV axes, intrinsics (B, 4) -> (M,) int64."""
+
+def projected_candidates(world_from_cam: Tensor, intrinsics: Tensor, hw: tuple[int, int], corners: Tensor,
+                         near: float = 1e-3) -> Tensor:
+    """Flat ray indices (frame-major, row-major pixels) whose pixel may see a convex solid.
+
+    Conservative: the pixel rectangle bounding the projected corners of an enclosing box (the whole
+    image when a corner is behind the camera). Shape: world_from_cam (B, 3, 4) OpenCV axes,
+    intrinsics (B, 4), corners (8, 3) -> (M,) int64."""
     h, w = hw
-    c = torch.as_tensor(center, dtype=world_from_cam.dtype, device=world_from_cam.device)
-    rot, t = world_from_cam[:, :, :3], world_from_cam[:, :, 3]
-    pc = ((c - t)[:, None, :] @ rot)[:, 0]  # (B, 3) centre in camera coordinates
+    dev = world_from_cam.device
+    pose, k = world_from_cam.double().cpu(), intrinsics.double().cpu()
+    cam = (corners[None] - pose[:, None, :, 3]) @ pose[:, :, :3]  # (B, 8, 3)
+    z = cam[..., 2]
+    u = k[:, None, 0] * cam[..., 0] / z.clamp_min(near) + k[:, None, 2]
+    v = k[:, None, 1] * cam[..., 1] / z.clamp_min(near) + k[:, None, 3]
+    behind = (z <= near).any(1)
     out = []
-    for b in range(pc.shape[0]):
-        x, y, z = (float(v) for v in pc[b])
-        fx, fy, cx, cy = (float(v) for v in intrinsics[b])
-        if z + radius <= near:
+    for b in range(pose.shape[0]):
+        if (z[b] <= near).all():
             continue
-        if z - radius <= near:
-            out.append(_frame_pixels(hw, b, 0, w, 0, h, world_from_cam.device))
-            continue
-        xs = [(x + sx * radius) / (z + sz * radius) for sx in (-1, 1) for sz in (-1, 1)]
-        ys = [(y + sy * radius) / (z + sz * radius) for sy in (-1, 1) for sz in (-1, 1)]
-        u0 = max(0, int(fx * min(xs) + cx - 1))
-        u1 = min(w, int(fx * max(xs) + cx + 2))
-        v0 = max(0, int(fy * min(ys) + cy - 1))
-        v1 = min(h, int(fy * max(ys) + cy + 2))
+        if behind[b]:
+            u0, u1, v0, v1 = 0, w, 0, h
+        else:
+            u0, u1 = max(0, int(u[b].min()) - 1), min(w, int(u[b].max()) + 2)
+            v0, v1 = max(0, int(v[b].min()) - 1), min(h, int(v[b].max()) + 2)
         if u0 < u1 and v0 < v1:
-            out.append(_frame_pixels(hw, b, u0, u1, v0, v1, world_from_cam.device))
+            out.append(_frame_pixels(hw, b, u0, u1, v0, v1, dev))
     if not out:
-        return torch.zeros(0, dtype=torch.long, device=world_from_cam.device)
+        return torch.zeros(0, dtype=torch.long, device=dev)
     return torch.cat(out)
 
 
@@ -162,7 +178,7 @@ def _render_chunk(world_from_cam, intrinsics, hw, prims, bank, occluders, shadow
     pix = pixel_grid(h, w, device=world_from_cam.device, dtype=world_from_cam.dtype)
     origins, dirs = camera_rays(world_from_cam, intrinsics, pix, convention="opencv")  # z_cam = 1: t is depth
     o, d = origins.reshape(-1, 3), dirs.reshape(-1, 3)
-    cands = [projected_candidates(world_from_cam, intrinsics, hw, *bounding_sphere(q)) for q in prims]
+    cands = [projected_candidates(world_from_cam, intrinsics, hw, bounding_corners(q)) for q in prims]
     occ, hue_of = None, None
     if occluders is not None:
         frames = (occluders.radius > 0).nonzero()[:, 0]
