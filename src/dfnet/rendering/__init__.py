@@ -13,7 +13,9 @@ from dfnet.rendering.compositing import (
     transmittance,
 )
 from dfnet.rendering.encodings import (
+    plane_coords,
     plane_features,
+    plane_sample,
     positional_encoding,
     positional_encoding_dim,
     total_variation,
@@ -32,7 +34,9 @@ __all__ = [
     "composite_nerfw",
     "deltas_from_depths",
     "midpoints",
+    "plane_coords",
     "plane_features",
+    "plane_sample",
     "positional_encoding",
     "positional_encoding_dim",
     "render_rays",

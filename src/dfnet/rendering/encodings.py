@@ -32,6 +32,25 @@ def positional_encoding(x: Tensor, n_freqs: int) -> Tensor:
 PLANE_AXES = ((0, 1), (0, 2), (1, 2))
 """Coordinate pairs of the three factorised planes: xy, xz, yz."""
 
+# grid_sample's grid is (x = width index, y = height index); each plane's first coordinate runs along
+# its height axis, so the pair is passed swapped.
+_GRID_INDEX = [1, 0, 2, 0, 2, 1]
+
+
+def plane_coords(x_unit: Tensor) -> Tensor:
+    """The ``grid_sample`` grid of the xy, xz, yz planes for points in [-1, 1]^3 (computed once, reused
+    for every scale). Shape: (P, 3) -> (3, 1, P, 2)."""
+    return x_unit[:, _GRID_INDEX].reshape(-1, 3, 2).transpose(0, 1).unsqueeze(1)
+
+
+def plane_sample(coords: Tensor, planes: Tensor) -> Tensor:
+    """Bilinear lookup in three stacked planes at :func:`plane_coords`; zero outside [-1, 1].
+
+    Shape: coords (3, 1, P, 2), planes (3, C, R, R) -> (3, C, P).
+    """
+    out = F.grid_sample(planes, coords, mode="bilinear", padding_mode="zeros", align_corners=True)
+    return out[:, :, 0, :]
+
 
 def plane_features(x_unit: Tensor, planes: Tensor) -> Tensor:
     """Bilinear lookup of points in three axis-aligned feature planes (TensoRF / K-Planes style).
@@ -42,11 +61,7 @@ def plane_features(x_unit: Tensor, planes: Tensor) -> Tensor:
     sum or concatenation).
     Shape: x_unit (P, 3), planes (3, C, R, R) -> (3, P, C).
     """
-    coords = torch.stack([x_unit[:, list(ax)] for ax in PLANE_AXES], dim=0)  # (3, P, 2)
-    # grid_sample's grid is (x=width index, y=height index): width is the second coordinate of the pair.
-    grid = coords.flip(-1).unsqueeze(1)  # (3, 1, P, 2)
-    out = F.grid_sample(planes, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    return out[:, :, 0, :].transpose(1, 2)
+    return plane_sample(plane_coords(x_unit), planes).transpose(1, 2)
 
 
 def volume_features(x_unit: Tensor, volume: Tensor) -> Tensor:

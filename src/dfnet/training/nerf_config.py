@@ -1,0 +1,77 @@
+"""``NerfTrainConfig`` and the named presets of the NeRF-H stage."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from dataclasses import field as dc_field
+from typing import Literal
+
+from dfnet.models.nerfh.grid import GridFieldConfig
+
+
+@dataclass(frozen=True)
+class NerfTrainConfig:
+    """Options of :func:`dfnet.training.nerf.train_nerf` (saved resolved in ``RUN/config.json``)."""
+
+    field: Literal["grid", "mlp"] = "grid"
+    """'grid': the fast factorised-plane field; 'mlp': the official NeRF-W / NeRF-H MLPs."""
+    appearance: Literal["histogram", "frame", "none"] = "histogram"
+    """Conditioning: the image's luma histogram (paper), a per-frame code (NeRF-W), or nothing."""
+    mapping: Literal["auto", "lookup", "linear", "exposure"] = "auto"
+    """Histogram mapping ('auto': 'exposure' for the grid, the official 'lookup' for the MLP)."""
+    size_hw: tuple[int, int] | None = (60, 80)
+    """Training resolution (H, W); None uses the full size divided by ``downscale``."""
+    downscale: int = 4
+    """Resolution divisor when ``size_hw`` is None (the paper: df = 4)."""
+    rays_per_step: int = 1024
+    """Rays per optimiser step (the official 1536)."""
+    ray_sampling: Literal["all", "image"] = "all"
+    """'all': rays drawn across every training image; 'image': from one image per step (official)."""
+    lr: float = 1e-2
+    """Initial Adam learning rate."""
+    lr_schedule: Literal["exp", "official"] = "exp"
+    """'exp': decays to ``lr_final`` over the run (by step, or by time with ``minutes``);
+    'official': ``lr * 0.1 ** (epoch / (lrate_decay * 1000))`` with one epoch = one pass over the images."""
+    lr_final: float = 1e-3
+    """Final learning rate of the 'exp' schedule."""
+    lrate_decay: float = 0.754
+    """Official decay constant (7-Scenes 0.754, Cambridge 5)."""
+    steps: int | None = None
+    """Stop after this many steps (wins over ``minutes`` when both are given)."""
+    minutes: float | None = 5.0
+    """Stop after this much training time (the clock survives ``--resume``)."""
+    checkpoint_seconds: float = 60.0
+    """Seconds between periodic checkpoints."""
+    seed: int = 0
+    """Seed of the ray and sample draws (and of the field initialisation)."""
+    split: str = "train"
+    """Split the field is trained on."""
+    grid: GridFieldConfig = dc_field(default_factory=GridFieldConfig)
+    """Sizes and regulariser weights of the grid field."""
+    transient_at_test: bool = True
+    """Rendered images include the transient layer (official) instead of the static part only."""
+
+    def resolved_mapping(self) -> str:
+        if self.mapping != "auto":
+            return self.mapping
+        return "exposure" if self.field == "grid" else "lookup"
+
+
+_OFFICIAL = dict(field="mlp", size_hw=None, downscale=4, rays_per_step=1536, ray_sampling="image", lr=5e-4,
+                 lr_schedule="official", minutes=None, mapping="lookup")
+
+PRESETS: dict[str, NerfTrainConfig] = {
+    "synthetic": NerfTrainConfig(grid=GridFieldConfig(view_dirs=False)),
+    "7scenes": NerfTrainConfig(**_OFFICIAL, lrate_decay=0.754, steps=600 * 1000),
+    "cambridge": NerfTrainConfig(**_OFFICIAL, lrate_decay=5.0, steps=600 * 1000),
+}
+"""Named presets: 'synthetic' (CPU, the embedded scene at 60x80, grid field); '7scenes' and 'cambridge'
+(the paper: df = 4, the official MLP, 1536 rays from one image per step, lr 5e-4 with the official decay;
+``steps`` is an upper bound: 600 epochs of a 1000-frame sequence, set ``steps``/``minutes`` for less)."""
+
+
+def preset(name: str, **overrides) -> NerfTrainConfig:
+    """A preset with some fields replaced (``None`` values are ignored)."""
+    if name not in PRESETS:
+        raise KeyError(f"unknown NeRF preset {name!r}; expected one of {sorted(PRESETS)}")
+    return replace(PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
