@@ -25,6 +25,15 @@ SMALL = dict(height=30, width=40, n_train=24, n_test=12, n_unlabeled=8, seed=3)
 SEQS = (("seq-01", "train", 24), ("seq-02", "test", 12), ("seq-03", "unlabeled", 8))
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Render with one torch thread, as make_scene does (two spinning OpenMP threads crawl on a busy machine)."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)
+
+
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory) -> Path:
     return make_scene(tmp_path_factory.mktemp("synthetic") / "room", **SMALL)
@@ -158,13 +167,13 @@ def test_analytic_depth_of_a_wall():
 def test_colours_are_view_independent():
     """The same surface point has the same linear colour from any camera position."""
     g = np.random.default_rng(0)
-    prims, bank = default_layout(), NoiseBank(1)
+    prims, bank, maps = scene_assets(1, 30)
     o1 = torch.tensor(g.uniform([-1.2, -0.9, 1.2], [1.2, 0.9, 1.7], (500, 3)), dtype=torch.float32)
     d1 = torch.nn.functional.normalize(torch.tensor(g.normal(size=(500, 3)), dtype=torch.float32), dim=1)
-    c1, t1, id1 = render_rays(o1, d1, prims, bank)
+    c1, t1, id1 = render_rays(o1, d1, prims, bank, maps)
     p = o1 + t1[:, None] * d1
     o2 = torch.tensor(g.uniform([-1.2, -0.9, 1.2], [1.2, 0.9, 1.7], (500, 3)), dtype=torch.float32)
-    c2, t2, id2 = render_rays(o2, p - o2, prims, bank)
+    c2, t2, id2 = render_rays(o2, p - o2, prims, bank, maps)
     same = (t2 - 1).abs() < 1e-4  # the point is visible from the second camera too
     assert same.sum() > 200
     assert (id1[same] == id2[same]).all()
