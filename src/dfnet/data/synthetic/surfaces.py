@@ -29,6 +29,10 @@ class Surf:
     bank: NoiseBank
     """Noise tables of this scene's seed."""
 
+    def take(self, idx: Tensor) -> Surf:
+        """The points at ``idx``."""
+        return Surf(p=self.p[idx], local=self.local[idx], n=self.n[idx], bank=self.bank)
+
 
 Shaded = tuple[Tensor, Tensor]
 
@@ -66,12 +70,30 @@ def _mosaic(s: Surf, u: Tensor, v: Tensor, cell: float, k: int) -> Tensor:
     return col * (1 - 0.6 * seam.clamp(0, 1))[:, None]
 
 
-def _framed(s: Surf, col: Tensor, u: Tensor, v: Tensor, box: tuple[float, ...], inner: Tensor) -> Tensor:
+def _in_region(s: Surf, col: Tensor, u: Tensor, v: Tensor, box: tuple[float, ...], fn) -> Tensor:
+    """``col`` with ``fn(surf, u, v, col) -> col`` applied only to the points whose (u, v) is in ``box``
+    (u0, u1, v0, v1) widened by 2 cm; ``fn`` must leave points outside ``box`` unchanged."""
     u0, u1, v0, v1 = box
-    frame = rect(u, v, u0, u1, v0, v1)
-    picture = rect(u, v, u0 + 0.04, u1 - 0.04, v0 + 0.04, v1 - 0.04)
-    col = mix(col, rgb((0.08, 0.06, 0.05), s.p).expand_as(col), frame)
-    return mix(col, inner, picture)
+    m = 0.02
+    idx = ((u > u0 - m) & (u < u1 + m) & (v > v0 - m) & (v < v1 + m)).nonzero()[:, 0]
+    if idx.numel() == 0:
+        return col
+    out = col.clone()
+    out[idx] = fn(s.take(idx), u[idx], v[idx], col[idx])
+    return out
+
+
+def _framed(s: Surf, col: Tensor, u: Tensor, v: Tensor, box: tuple[float, ...], inner) -> Tensor:
+    """A picture ``inner(surf, u, v) -> colour`` in a dark 4 cm frame occupying ``box`` (u0, u1, v0, v1)."""
+    u0, u1, v0, v1 = box
+
+    def paint(s: Surf, u: Tensor, v: Tensor, col: Tensor) -> Tensor:
+        frame = rect(u, v, u0, u1, v0, v1)
+        picture = rect(u, v, u0 + 0.04, u1 - 0.04, v0 + 0.04, v1 - 0.04)
+        col = mix(col, rgb((0.08, 0.06, 0.05), s.p).expand_as(col), frame)
+        return mix(col, inner(s, u, v), picture)
+
+    return _in_region(s, col, u, v, box, paint)
 
 
 def wall_west(s: Surf) -> Shaded:
@@ -91,9 +113,13 @@ def wall_east(s: Surf) -> Shaded:
     """Blue-grey paint, two mosaic posters, a panelled door."""
     u, v = s.p[:, 1], s.p[:, 2]
     col = _paint(s, u, v, (0.42, 0.48, 0.55), 2)
-    col = _framed(s, col, u, v, (-0.55, 0.25, 1.25, 1.95), _mosaic(s, u, v, 0.1, 4))
-    col = _framed(s, col, u, v, (0.45, 1.05, 1.35, 1.85), _mosaic(s, u + 3.0, v, 0.15, 8))
+    col = _framed(s, col, u, v, (-0.55, 0.25, 1.25, 1.95), lambda s, u, v: _mosaic(s, u, v, 0.1, 4))
+    col = _framed(s, col, u, v, (0.45, 1.05, 1.35, 1.85), lambda s, u, v: _mosaic(s, u + 3.0, v, 0.15, 8))
     col = _baseboard(s, u, col)
+    return _in_region(s, col, u, v, (-1.85, -1.0, -0.1, 2.05), _door), _zeros(s)
+
+
+def _door(s: Surf, u: Tensor, v: Tensor, col: Tensor) -> Tensor:
     door = rect(u, v, -1.85, -1.0, -0.1, 2.05)
     wood = _wood(s, v, u, (0.45, 0.28, 0.15), 5)
     panel = rect(u, v, -1.75, -1.1, 1.1, 1.95) + rect(u, v, -1.75, -1.1, 0.15, 0.95)
@@ -101,7 +127,7 @@ def wall_east(s: Surf) -> Shaded:
     wood = wood * (1 - 0.35 * rim.clamp(0, 1))[:, None]
     knob = 1 - smoothstep(0.025, 0.032, torch.hypot(u + 1.1 - 0.03, v - 1.0))
     wood = mix(wood, rgb((0.7, 0.6, 0.3), s.p).expand_as(wood), knob)
-    return mix(col, wood, door), _zeros(s)
+    return mix(col, wood, door)
 
 
 def _stone(s: Surf, u: Tensor, v: Tensor) -> Tensor:
@@ -175,9 +201,11 @@ def wall_north(s: Surf) -> Shaded:
     rail = rect(v, v, 0.88, 0.93, -1, 1, soft=0.004)
     col = mix(col, rgb((0.78, 0.75, 0.68), s.p).expand_as(col) * (0.85 + 0.15 * smoothstep(0.88, 0.93, v))[:, None],
               rail)
-    col = _framed(s, col, u, v, (0.45, 1.65, 1.05, 1.85), _landscape(s, u, v))
-    col = _clock(s, col, u, v, -0.05, 2.0, 0.17)
-    col = _framed(s, col, u, v, (-2.2, -1.75, 1.45, 1.95), _mosaic(s, u * 0.7 + 7.0, v * 0.7, 0.07, 43))
+    col = _framed(s, col, u, v, (0.45, 1.65, 1.05, 1.85), _landscape)
+    col = _in_region(s, col, u, v, (-0.22, 0.12, 1.83, 2.17),
+                     lambda s, u, v, c: _clock(s, c, u, v, -0.05, 2.0, 0.17))
+    col = _framed(s, col, u, v, (-2.2, -1.75, 1.45, 1.95),
+                  lambda s, u, v: _mosaic(s, u * 0.7 + 7.0, v * 0.7, 0.07, 43))
     return _baseboard(s, u, col), _zeros(s)
 
 
@@ -199,6 +227,10 @@ def floor(s: Surf) -> Shaded:
     col = _wood(s, shifted, y, (0.42, 0.26, 0.13), 18) * tint[:, None]
     seam = (grooves(y, 0.16, 0.008) + grooves(shifted, 1.1, 0.008)).clamp(0, 1)
     col = col * (1 - 0.6 * seam)[:, None]
+    return _in_region(s, col, x, y, (-1.3, 0.7, -0.8, 0.9), _rug), _zeros(s)
+
+
+def _rug(s: Surf, x: Tensor, y: Tensor, col: Tensor) -> Tensor:
     rug = rect(x, y, -1.3, 0.7, -0.8, 0.9, soft=0.01)
     rx, ry = x + 0.3, y - 0.05
     border = rug - rect(x, y, -1.18, 0.58, -0.68, 0.78, soft=0.008)
@@ -209,7 +241,7 @@ def floor(s: Surf) -> Shaded:
     rug_col = mix(red, cream * 0.8, diamonds * 0.55)
     rug_col = mix(rug_col, rgb((0.1, 0.12, 0.3), s.p).expand_as(col), border.clamp(0, 1))
     rug_col = rug_col * (0.85 + 0.3 * s.bank.fbm(x, y, 19, octaves=2, scale=20.0))[:, None]
-    return mix(col, rug_col, rug), _zeros(s)
+    return mix(col, rug_col, rug)
 
 
 def ceiling(s: Surf) -> Shaded:
