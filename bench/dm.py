@@ -51,13 +51,13 @@ def ensure_scene(work: Path, quick: bool) -> Path:
 
 
 def ensure_nerf(scene: Path, out: Path, appearance: str, minutes: float) -> Path:
-    from dfnet.training.nerf import PRESETS as NERF_PRESETS
     from dfnet.training.nerf import train_nerf
+    from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
     if not (out / "model.pt").exists():
         log(f"training NeRF ({appearance}) for {minutes} min")
         cfg = dataclasses.replace(NERF_PRESETS["synthetic"], appearance=appearance, minutes=minutes)
-        train_nerf(scene, out, cfg)
+        train_nerf(scene, out, cfg, progress=False)
     return out
 
 
