@@ -116,9 +116,9 @@ PRESETS: dict[str, DfnetTrainConfig] = {
                                   rvs_d_max=1.0),
     # CPU preset: the same VGG16 topology at a quarter of the channels, 60x80 input, renders at 30x40
     # (the paper's 1/4 ratio would be 15x20: too coarse), random init (no ImageNet weights offline),
-    # a larger learning rate and schedules scaled to the few epochs a couple of CPU minutes allow.
+    # the paper's learning rate, and schedules scaled to the few epochs a couple of CPU minutes allow.
     "synthetic": DfnetTrainConfig(width_mult=0.25, adapt_channels=16, feature_channels=32, weights="random",
-                                  input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper", lr=1e-3,
+                                  input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper", lr=1e-4,
                                   rvs_every=2, plateau_patience=10, early_stop_patience=40, epochs=400,
                                   minutes=2.0, checkpoint_every_s=30.0),
 }

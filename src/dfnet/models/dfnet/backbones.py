@@ -78,6 +78,10 @@ def vgg16_backbone(width_mult: float = 1.0) -> Backbone:
     """torchvision's VGG16 ``features`` (built with torchvision's own ``make_layers``), channels scaled."""
     cfg = [v if v == "M" else _scaled(int(v), width_mult) for v in _VGG16_CFG]
     features = make_layers(cfg, batch_norm=False)
+    for m in features.modules():  # torchvision's VGG initialisation (make_layers alone keeps PyTorch's default,
+        if isinstance(m, nn.Conv2d):  # whose smaller variance makes the signal vanish through 13 plain convs)
+            nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            nn.init.zeros_(m.bias)
     ch = (cfg[1], cfg[8], cfg[16])
     return Backbone(features, VGG16_TAPS, (int(ch[0]), int(ch[1]), int(ch[2])), int(cfg[16]), clone_taps=True)
 
