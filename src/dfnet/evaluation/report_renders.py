@@ -32,7 +32,7 @@ class RenderFigureConfig:
     """Render size (short side, pixels) when the runs do not say which size they were trained at."""
     curve_points: int = 9
     """Offsets per side of the L_dm curve (odd, so 0 is included)."""
-    curve_frames: int = 2
+    curve_frames: int = 1
     """Test frames the L_dm curve is averaged over."""
     rvs_samples: int = 8
     """Virtual views in the RVS grid."""
