@@ -38,6 +38,15 @@ def test_12col_without_names_and_exact_text(tmp_path):
     np.testing.assert_array_equal(pf.world_from_cam, pose)
 
 
+def test_12col_accepts_flattened_4x4(tmp_path):
+    p = tmp_path / "a.txt"
+    p.write_text("f.png 1 0 0 0.5 0 1 0 -2 0 0 1 3 0 0 0 1\n")
+    np.testing.assert_array_equal(read_poses(p).world_from_cam[0, :, 3], [0.5, -2, 3])
+    p.write_text("1 0 0 0.5 0 1 0 -2 0 0 1 3 0 0 1 1\n")
+    with pytest.raises(DataError, match="0 0 0 1"):
+        read_poses(p)
+
+
 def test_12col_keeps_non_orthonormal_rotations(tmp_path):
     pose = random_poses(3)
     pose[:, :3, :3] *= 1.001  # an APR output, not a rotation

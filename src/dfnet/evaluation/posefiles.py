@@ -11,7 +11,9 @@ fields separated by whitespace; numbers written with Python's shortest round-tri
 
 - ``12col``: ``[name] r00 r01 r02 tx r10 r11 r12 ty r20 r21 r22 tz``: the camera-to-world 3x4
   ``[R|t]``, row-major (the project's 12-D pose; what DFNet and NeFeS save with ``np.savetxt``).
-  The name is optional, but a file has names on every row or on none.
+  The name is optional, but a file has names on every row or on none. KITTI odometry pose files
+  are this format without names. On reading, 16 numbers (a flattened 4x4 ending ``0 0 0 1``) are
+  accepted too.
 - ``tum``: ``t tx ty tz qx qy qz qw`` (TUM RGB-D / evo): camera centre and the camera-to-world
   rotation as a scalar-last quaternion. ``t`` is a timestamp (any number) or a frame index/name;
   numeric keys are matched numerically (6 decimals), names as strings. Written with the frame name
@@ -129,17 +131,21 @@ def _read_12col(path: Path) -> PoseFile:
     poses, names = [], []
     has_names: bool | None = None
     for line, tok in _rows(path):
-        named = len(tok) == 13 and not _is_number(tok[0])
-        if len(tok) not in (12, 13) or (len(tok) == 13 and not named):
-            raise DataError(path, f"expected 12 numbers (3x4 camera-to-world, row-major), optionally after an "
-                                  f"image name; found {len(tok)} fields", line=line)
+        named = len(tok) in (13, 17) and not _is_number(tok[0])
+        n_num = len(tok) - named
+        if n_num not in (12, 16) or (len(tok) in (13, 17) and not named):
+            raise DataError(path, f"expected 12 numbers (3x4 camera-to-world, row-major; or 16 for a 4x4), "
+                                  f"optionally after an image name; found {len(tok)} fields", line=line)
         if has_names is None:
             has_names = named
         elif has_names != named:
             raise DataError(path, "some rows have an image name and others do not", line=line)
-        vals = _floats(tok[1:] if named else tok, path, line, "12 numbers")
+        vals = _floats(tok[1:] if named else tok, path, line, f"{n_num} numbers")
         _finite(vals, path, line, "pose entries")
-        poses.append(np.asarray(vals, dtype=np.float64).reshape(3, 4))
+        m = np.asarray(vals, dtype=np.float64).reshape(-1, 4)
+        if n_num == 16 and not np.allclose(m[3], [0, 0, 0, 1], atol=1e-6):
+            raise DataError(path, f"a 4x4 pose must end with the row 0 0 0 1, found {m[3].tolist()}", line=line)
+        poses.append(m[:3])
         if named:
             names.append(tok[0])
     return PoseFile(path, "12col", np.stack(poses), tuple(names) if has_names else None)
