@@ -21,7 +21,7 @@ from dfnet.data.synthetic.trajectory import TEST_PATH, TRAIN_PATH, UNLABELED_PAT
 from dfnet.data.synthetic.writer import format_7scenes_number, scene_assets
 from dfnet.errors import ConfigError
 
-SMALL = dict(height=30, width=40, n_train=24, n_test=12, n_unlabeled=8, seed=3)
+SMALL = dict(height=30, width=40, n_train=24, n_test=12, n_unlabeled=8, seed=3, device="cpu")
 SEQS = (("seq-01", "train", 24), ("seq-02", "test", 12), ("seq-03", "unlabeled", 8))
 
 
@@ -289,7 +289,7 @@ def test_cli_make_scene(tmp_path: Path, capsys):
     from dfnet.cli.main import main
 
     code = main(["make-scene", str(tmp_path / "cli"), "--height", "12", "--width", "16", "--n-train", "3",
-                 "--n-test", "2", "--n-unlabeled", "1", "--seed", "5"])
+                 "--n-test", "2", "--n-unlabeled", "1", "--seed", "5", "--device", "cpu"])
     assert code == 0
     meta = _meta(tmp_path / "cli")
     assert meta["settings"] == {"height": 12, "width": 16, "n_train": 3, "n_test": 2, "n_unlabeled": 1, "seed": 5,

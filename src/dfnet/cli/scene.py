@@ -27,7 +27,8 @@ class MakeSceneOptions:
     """Random seed."""
     overwrite: bool = arg(False, help="replace an existing non-empty OUT")
     """Replace an existing folder."""
-    device: str = arg("cpu", help="torch device for the ray caster ('cpu', 'cuda'); bytes are reproducible per device")
+    device: str | None = arg(None, help="torch device for the ray caster (default: CUDA when present); "
+                             "bytes are reproducible per kind of device")
     """Torch device of the ray caster."""
     threads: int = arg(1, help="torch CPU threads while rendering (1 is fastest on a busy shared machine)")
     """Intra-op CPU threads."""

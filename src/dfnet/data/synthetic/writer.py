@@ -32,6 +32,7 @@ from dfnet.data.synthetic.noise import NoiseBank
 from dfnet.data.synthetic.render import Occluders, render_frames
 from dfnet.data.synthetic.shadows import build_shadow_map
 from dfnet.data.synthetic.trajectory import TEST_PATH, TRAIN_PATH, UNLABELED_PATH, camera_path, nearest_distances
+from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 
 logger = logging.getLogger(__name__)
@@ -99,13 +100,15 @@ def make_scene(
     n_unlabeled: int = 100,
     seed: int = 0,
     overwrite: bool = False,
-    device: str | torch.device = "cpu",
+    device: str | torch.device | None = None,
     threads: int | None = 1,
     progress: Callable[[int], None] | None = None,
 ) -> Path:
     """Render the embedded synthetic room into ``out`` (7-Scenes layout) and return ``out``.
 
-    Deterministic: the same arguments give byte-identical files (on the same device). ``out`` may be
+    Deterministic: the same arguments give byte-identical files on the same kind of device (``device``:
+    default :func:`dfnet.device.pick_device`; CPU and CUDA may differ by one 8-bit level in rare
+    pixels, from last-bit differences in float32 maths). ``out`` may be
     missing or an empty folder; an existing non-empty folder is replaced only with ``overwrite``.
     ``progress`` is called with 1 after every written frame. ``threads`` caps torch's intra-op CPU
     threads while rendering (restored afterwards; None keeps the current setting): the ray caster runs
@@ -121,12 +124,13 @@ def make_scene(
     t0 = time.perf_counter()
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+    dev = pick_device(None if device is None else str(device))
     prev_threads = torch.get_num_threads()
     try:
-        if threads is not None and torch.device(device).type == "cpu":
+        if threads is not None and dev.type == "cpu":
             torch.set_num_threads(threads)
         info = _build(tmp, height, width, {"train": n_train, "test": n_test, "unlabeled": n_unlabeled}, seed,
-                      torch.device(device), progress)
+                      dev, progress)
         (tmp / "scene.json").write_text(json.dumps(info, indent=1) + "\n")
         os.chmod(tmp, 0o755)
         if out.exists():
@@ -141,7 +145,7 @@ def make_scene(
         raise
     finally:
         torch.set_num_threads(prev_threads)
-    logger.info("wrote %s in %.1f s", out, time.perf_counter() - t0)
+    logger.info("wrote %s in %.1f s on %s", out, time.perf_counter() - t0, dev)
     return out
 
 
