@@ -81,7 +81,9 @@ def test_export_predictions_round_trip(tmp_path, fmt):
     g = export_predictions(tmp_path / "g.txt", NAMES, gt, None, fmt)
     got = evaluate_pose_files(p, g, fmt)
     assert got["median_t_m"] == pytest.approx(np.sqrt(3) * 0.01, abs=1e-9) and got["n"] == 20
-    first = p.read_text().splitlines()[0]
+    first = next(ln for ln in p.read_text().splitlines() if not ln.startswith("#"))
+    if fmt == "tum":  # numeric timestamps for evo; names listed in the comments
+        assert first.split()[0] == "0" and "# frame 19: seq-02/frame-000019.color.png" in p.read_text()
     if fmt == "ace":
         assert first.startswith("seq-02-frame-000000.color.png ") and first.split()[-1] == "0"
         assert float(first.split()[9]) == pytest.approx(np.sqrt(3) * 0.01)  # tr_err_m column

@@ -33,8 +33,10 @@ def export_predictions(
     """Write predictions (n, 3, 4) raw frame as ``format``; per-frame errors come from ``gt_world_from_cam``.
 
     ACE files get flattened names (no folders, as ACE writes them) and no comment header (ACE's
-    ``eval_poses.py`` reads every line); map-free confidence is ``1 / (1 + loss)`` when a per-frame
-    loss is given (lower loss, higher confidence), else 1.
+    ``eval_poses.py`` reads every line); TUM files get the frame index as the timestamp (what evo
+    and other TUM tools parse) and the index -> image name list as ``#`` comments; map-free
+    confidence is ``1 / (1 + loss)`` when a per-frame loss is given (lower loss, higher confidence),
+    else 1.
     """
     pred = torch.as_tensor(np.asarray(world_from_cam, dtype=np.float64))
     kw: dict = {}
@@ -44,6 +46,10 @@ def export_predictions(
     if format == "mapfree" and loss is not None:
         kw = {"confidence": 1.0 / (1.0 + np.asarray(loss, dtype=np.float64).reshape(-1))}
     names = [flat_name(n) for n in names] if format == "ace" else list(names)
+    if format == "tum":  # numeric timestamps (the frame index) so evo and other TUM tools read the file
+        listing = "\n".join(f"frame {i}: {n}" for i, n in enumerate(names))
+        header = f"{header}\n{listing}" if header else listing
+        names = None
     return write_poses(out, pred, format, names, header=header if format in ("12col", "tum") else None, **kw)
 
 
