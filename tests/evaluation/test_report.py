@@ -41,7 +41,7 @@ def test_report_from_fake_runs(tmp_path):
     dm, m_dm = fake_run(tmp_path, "dm", "finetune", 0.02, seed=2)
     df, m_df = fake_run(tmp_path, "dfnet", "dfnet", 0.1, {"render_pairs": True, "rvs": True}, seed=3)
     out = tmp_path / "report"
-    md = write_report([dm, base, df, tmp_path / "not-a-run"], out)
+    md = write_report([dm, base, df, tmp_path / "not-a-run", dm], out)  # a run given twice counts once
     text = md.read_text()
     # the results table, in the paper's format and in method order
     assert "| method | median (m / °) | 2cm / 2deg | 5cm / 5deg | 10cm / 10deg |" in text

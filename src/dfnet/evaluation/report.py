@@ -209,8 +209,11 @@ def write_report(
     figs = out / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     rep = Report()
-    infos = []
+    infos, seen = [], set()
     for r in runs:
+        if Path(r).resolve() in seen:
+            continue
+        seen.add(Path(r).resolve())
         info = read_run(r)
         if info is None:
             rep.missing.append(f"{r}: not a readable run folder (no valid config.json)")
