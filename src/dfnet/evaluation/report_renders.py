@@ -181,7 +181,7 @@ def _rvs(rep, nerf, dfnet, renderer, figs, config, device) -> None:
 
 
 def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device) -> None:
-    from dfnet.models.dfnet import load_dfnet
+    from dfnet.models.dfnet import LEVELS, load_dfnet
     from dfnet.training.matching import MatchingConfig, extract_features
 
     model = load_dfnet(dfnet.path, device).eval()
@@ -190,7 +190,7 @@ def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device)
     real = f.images[i:i + 1]
     rendered = _render(renderer, f.world_from_cam[i:i + 1], f.intrinsics[i:i + 1], f.hw, f.histograms[i:i + 1],
                        device)
-    levels = (0, 1, 2)
+    levels = tuple(LEVELS)
     fr = [x[0].cpu() for x in extract_features(model, real.to(device), levels)]
     fn = [x[0].cpu() for x in extract_features(model, rendered.to(device), levels)]
     p = plot_feature_maps(figs / "features.png", {"real image": real[0], "NeRF-H render": rendered[0]},
