@@ -107,10 +107,10 @@ def plot_trajectories(
     return _save(fig, path, dpi)
 
 
-def _cdf(ax, values: np.ndarray, label: str, colour: str) -> None:
+def _cdf(ax, values: np.ndarray, label: str, colour: str, ls: str = "-") -> None:
     v = np.sort(values)
     y = np.arange(1, len(v) + 1) / len(v) * 100
-    ax.step(np.concatenate([[0.0], v]), np.concatenate([[0.0], y]), where="post", color=colour, label=label)
+    ax.step(np.concatenate([[0.0], v]), np.concatenate([[0.0], y]), where="post", color=colour, ls=ls, label=label)
 
 
 def plot_error_cdfs(
@@ -124,16 +124,20 @@ def plot_error_cdfs(
 ) -> Path:
     """Cumulative share of frames within an error, per method: translation (m) left, rotation (deg) right.
 
-    ``errors``: method -> (t_err_m (n,), r_err_deg (n,)). Dotted lines mark the accuracy thresholds.
+    ``errors``: method -> (t_err_m (n,), r_err_deg (n,)). Dotted lines mark the accuracy thresholds;
+    a method named ``"X + ..."`` (e.g. with refinement) is dashed in X's colour. One legend below.
     """
-    fig = Figure(figsize=figsize or (11.0, 4.2), layout="constrained")
+    fig = Figure(figsize=figsize or (11.0, 4.4 + 0.2 * len(errors)), layout="constrained")
     ax_t, ax_r = fig.subplots(1, 2)
     t_hi, r_hi = 1e-3, 1e-2
-    for i, (name, (t, r)) in enumerate(errors.items()):
+    bases: dict[str, str] = {}
+    for name, (t, r) in errors.items():
         t, r = _np(t).reshape(-1), _np(r).reshape(-1)
-        colour = METHOD_COLOURS[i % len(METHOD_COLOURS)]
-        _cdf(ax_t, t, f"{name} (median {np.median(t):.3f} m)", colour)
-        _cdf(ax_r, r, f"{name} (median {np.median(r):.2f}°)", colour)
+        base, variant = name.split(" + ")[0], " + " in name  # "X + refinement" shares X's colour, dashed
+        colour = bases.setdefault(base, METHOD_COLOURS[len(bases) % len(METHOD_COLOURS)])
+        label = f"{name} (median {np.median(t):.3f} m, {np.median(r):.2f}°)"
+        _cdf(ax_t, t, label, colour, "--" if variant else "-")
+        _cdf(ax_r, r, label, colour, "--" if variant else "-")
         t_hi, r_hi = max(t_hi, np.percentile(t, 98)), max(r_hi, np.percentile(r, 98))
     for ax, thr, hi, unit, label in [(ax_t, t_thresholds, t_hi, "m", "translation error (m)"),
                                      (ax_r, r_thresholds, r_hi, "°", "rotation error (deg)")]:
@@ -149,7 +153,8 @@ def plot_error_cdfs(
         ax.set_xlabel(label)
         ax.set_ylabel("frames within error (%)")
         ax.grid(alpha=0.3)
-        ax.legend(loc="lower right", fontsize=8)
+    if errors:
+        fig.legend(*ax_t.get_legend_handles_labels(), loc="outside lower center", ncols=1, fontsize=8)
     ax_t.set_title("translation error CDF")
     ax_r.set_title("rotation error CDF")
     return _save(fig, path, dpi)
