@@ -146,3 +146,11 @@ def test_load_dfnet_from_run_folder(tmp_path):
         assert torch.allclose(loaded.predict_pose(x), m.predict_pose(x))
     with pytest.raises(CheckpointError, match="no model.pt"):
         load_dfnet(tmp_path / "nothing", "cpu")
+
+
+def test_vgg_uses_torchvision_initialisation():
+    torch.manual_seed(0)
+    conv = DFNet(DFNetArch("vgg16", 0.25, 8, 16)).backbone.features[28]  # conv5_3: 128 -> 128, 3x3
+    expected = (2.0 / (128 * 9)) ** 0.5  # kaiming normal, fan_out, ReLU gain
+    assert abs(conv.weight.std().item() / expected - 1) < 0.05
+    assert torch.count_nonzero(conv.bias) == 0
