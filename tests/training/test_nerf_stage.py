@@ -71,3 +71,17 @@ def test_ssim_identical_is_one_and_noise_lowers_it():
     x = torch.rand(2, 3, 16, 16, generator=torch.Generator().manual_seed(0))
     assert torch.allclose(ssim(x, x), torch.ones(2), atol=1e-6)
     assert torch.all(ssim(x, (x + 0.3 * torch.rand_like(x)).clamp(0, 1)) < 0.95)
+
+
+def test_grid_box_from_depth_is_inside_frustum_box_and_holds_cameras(scene):
+    from dfnet.data.frames import load_frames
+    from dfnet.data.loading import load_scene
+    from dfnet.training.nerf_bounds import frustum_box, scene_box
+
+    s = load_scene(scene)
+    f = load_frames(s, "train", (6, 8))
+    box, fr = scene_box(s, f, s.normalization).double(), frustum_box(f, s.normalization)
+    centres = s.normalization.nerf_from_apr(f.world_from_cam.double())[:, :, 3]
+    assert torch.all(box[0] >= fr[0] - 1e-5) and torch.all(box[1] <= fr[1] + 1e-5)
+    assert torch.all(centres >= box[0]) and torch.all(centres <= box[1])
+    assert (box[1] - box[0]).prod() < (fr[1] - fr[0]).prod()  # the depth maps tighten it

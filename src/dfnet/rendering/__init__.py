@@ -11,6 +11,7 @@ from dfnet.rendering.compositing import (
     composite_nerfw,
     deltas_from_depths,
     transmittance,
+    transmittance_from_density,
 )
 from dfnet.rendering.encodings import (
     plane_coords,
@@ -44,6 +45,7 @@ __all__ = [
     "stratified_depths",
     "total_variation",
     "transmittance",
+    "transmittance_from_density",
     "uniform_bins",
     "volume_features",
 ]

@@ -2,7 +2,8 @@
 
 Follows the official NeRF-H (``raw2outputs_NeRFW``, after nerf_pl): densities are turned into
 opacities with the sample spacing ``delta`` (not multiplied by the direction norm), transmittance
-comes from the combined opacity, static and transient colours are composited separately and summed,
+comes from the combined density (as ``exp`` of a cumulative sum: the official cumulative product of
+``1 - alpha`` without its 1e-10 guard), static and transient colours are composited separately and summed,
 and the uncertainty ``beta`` is composited with the transient weights, ``beta_min`` added after.
 Shapes: N rays, S samples.
 """
@@ -32,6 +33,14 @@ def transmittance(alpha: Tensor) -> Tensor:
     return torch.cumprod(shifted, dim=-1)
 
 
+def transmittance_from_density(sigma: Tensor, deltas: Tensor) -> Tensor:
+    """``exp(-sum_{j<i} sigma_j delta_j)``: equal to :func:`transmittance` of ``alpha_from_density`` (without
+    its 1e-10 guard) but a cumulative sum, much cheaper to differentiate than a cumulative product.
+    Shape: (N, S) -> (N, S)."""
+    tau = sigma * deltas
+    return torch.exp(-(torch.cumsum(tau, dim=-1) - tau))
+
+
 @dataclass(frozen=True)
 class Composite:
     """Per-ray outputs of compositing one set of samples.
@@ -59,7 +68,7 @@ def composite(sigma: Tensor, rgb: Tensor, z: Tensor, deltas: Tensor) -> Composit
     Shape: sigma (N, S), rgb (N, S, 3), z (N, S), deltas (N, S) -> :class:`Composite`.
     """
     alpha = alpha_from_density(sigma, deltas)
-    weights = alpha * transmittance(alpha)
+    weights = alpha * transmittance_from_density(sigma, deltas)
     out_rgb = (weights[..., None] * rgb).sum(-2)
     return Composite(
         rgb=out_rgb, depth=(weights * z).sum(-1), opacity=weights.sum(-1), weights=weights, rgb_static=out_rgb
@@ -86,11 +95,11 @@ def composite_nerfw(
     alpha_s = alpha_from_density(sigma_s, deltas)
     alpha_t = alpha_from_density(sigma_t, deltas)
     alpha = alpha_from_density(sigma_s + sigma_t, deltas)
-    trans = transmittance(alpha)
+    trans = transmittance_from_density(sigma_s + sigma_t, deltas)
     w_s, w_t = alpha_s * trans, alpha_t * trans
     weights = alpha * trans
     rgb = (w_s[..., None] * rgb_s).sum(-2) + (w_t[..., None] * rgb_t).sum(-2)
-    w_static_only = alpha_s * transmittance(alpha_s)
+    w_static_only = alpha_s * transmittance_from_density(sigma_s, deltas)
     rgb_static = (w_static_only[..., None] * rgb_s).sum(-2)
     beta_ray = (w_t * beta).sum(-1) + beta_min
     return Composite(

@@ -27,6 +27,7 @@ from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import camera_rays, pixel_grid
 from dfnet.models.nerfh.renderer import build_field
 from dfnet.training.checkpoint import load_checkpoint, save_checkpoint
+from dfnet.training.nerf_bounds import scene_box
 from dfnet.training.nerf_config import PRESETS, NerfTrainConfig, preset
 from dfnet.training.runstate import Every, StopRequest, read_run_config, rng_state, set_rng_state, write_run_config
 
@@ -54,18 +55,6 @@ def training_hw(scene, config: NerfTrainConfig) -> tuple[int, int]:
         return tuple(int(v) for v in config.size_hw)
     h, w = (int(v) for v in scene.image_hw[scene.split(config.split)[0]])
     return max(1, round(h / config.downscale)), max(1, round(w / config.downscale))
-
-
-def scene_aabb(frames: Frames, normalization, margin: float = 0.05) -> Tensor:
-    """NeRF-frame box holding every training camera and its view frustum out to ``far``. Shape: (2, 3)."""
-    poses = normalization.nerf_from_apr(frames.world_from_cam.double())
-    h, w = frames.hw
-    corners = torch.tensor([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]], dtype=torch.float64)
-    o, d = camera_rays(poses, frames.intrinsics.double(), corners, convention="opengl")
-    pts = torch.cat([o.reshape(-1, 3), (o + d * normalization.far).reshape(-1, 3)], dim=0)
-    lo, hi = pts.min(0).values, pts.max(0).values
-    pad = (hi - lo) * margin
-    return torch.stack([lo - pad, hi + pad]).float()
 
 
 def _rays(frames: Frames, normalization, device) -> dict[str, Tensor]:
@@ -149,7 +138,7 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
     spec = ckpt["field_spec"] if ckpt else {
         "field": config.field, "appearance": config.appearance, "mapping": config.resolved_mapping(),
         "n_bins": int(frames.histograms.shape[1]), "n_frames": len(frames),
-        "aabb": scene_aabb(frames, norm).tolist(), "grid": dataclasses.asdict(config.grid), "hw": list(hw),
+        "aabb": scene_box(scene, frames, norm).tolist(), "grid": dataclasses.asdict(config.grid), "hw": list(hw),
         "transient_at_test": config.transient_at_test,
     }
     field = build_field(spec).to(dev)

@@ -70,8 +70,17 @@ PRESETS: dict[str, NerfTrainConfig] = {
 ``steps`` is an upper bound: 600 epochs of a 1000-frame sequence, set ``steps``/``minutes`` for less)."""
 
 
+MLP_OPTIMISER = dict(lr=5e-4, lr_final=5e-5, lr_schedule="exp")
+"""Learning rates used when a grid preset is switched to the MLP field (grid rates make the MLP diverge)."""
+
+
 def preset(name: str, **overrides) -> NerfTrainConfig:
-    """A preset with some fields replaced (``None`` values are ignored)."""
+    """A preset with some fields replaced (``None`` values are ignored). Switching a grid preset to
+    ``field="mlp"`` also switches to :data:`MLP_OPTIMISER` unless those are overridden too."""
     if name not in PRESETS:
         raise KeyError(f"unknown NeRF preset {name!r}; expected one of {sorted(PRESETS)}")
-    return replace(PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    base = PRESETS[name]
+    if overrides.get("field") == "mlp" and base.field == "grid":
+        overrides = {**MLP_OPTIMISER, **overrides}
+    return replace(base, **overrides)

@@ -105,7 +105,10 @@ class GridField(RadianceField):
 
     def _features(self, x_unit: Tensor) -> Tensor:
         coords = plane_coords(x_unit)
-        feats = [plane_sample(coords, planes.to(x_unit.dtype)).prod(0) for planes in self.planes]
+        feats = []
+        for planes in self.planes:
+            f = plane_sample(coords, planes.to(x_unit.dtype))
+            feats.append(f[0] * f[1] * f[2])  # a product of three (prod's backward is much slower)
         return torch.cat(feats, dim=0).t()
 
     def proposal_density(self, points: Tensor) -> Tensor:
