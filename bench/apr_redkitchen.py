@@ -1,6 +1,6 @@
 """DFNet on real frames: 7-Scenes redkitchen seq-01 frames 150-199 (``../shared/data``), CPU preset.
 
-Run: ``.venv/bin/python -m bench.apr_redkitchen [--minutes 2] [--nerf-minutes 4] [--threads 1]``.
+Run: ``.venv/bin/python -m bench.apr_redkitchen [--minutes 2] [--nerf-steps 1500] [--threads 1]``.
 
 The sample has no split files, so the split is made here: **even frame numbers train, odd test**
 (25/25), by building a view of the dataset in ``--work`` (symlinks: ``seq-01`` = even frames,
@@ -46,7 +46,7 @@ def split_view(src: Path, dst: Path) -> Path:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=2.0, help="DFNet / baseline budget each")
-    ap.add_argument("--nerf-minutes", type=float, default=4.0)
+    ap.add_argument("--nerf-steps", type=int, default=1500, help="NeRF-H optimiser steps (grid field, CPU preset)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--work", type=Path, default=ROOT / "runs" / "bench-apr-redkitchen")
     ap.add_argument("--load-note", default="machine shared with other jobs (timings pessimistic)")
@@ -61,11 +61,11 @@ def main() -> None:
         from dfnet.training.nerf import preset as nerf_preset
         from dfnet.training.nerf import train_nerf
 
-        log(f"training NeRF-H on the 25 even frames for {args.nerf_minutes} min")
-        train_nerf(data, nerf, nerf_preset("synthetic", minutes=args.nerf_minutes),
+        log(f"training NeRF-H on the 25 even frames for {args.nerf_steps} steps")
+        train_nerf(data, nerf, nerf_preset("synthetic", minutes=None, steps=args.nerf_steps),
                    resume=(nerf / "checkpoint.pt").is_file())
     work = args.work / f"{args.minutes:g}min"
-    common = dict(budget_clock="process", val_fraction=0.1)
+    common = dict(budget_clock="process", val_fraction=0.1, rvs_every=20)
     rows = [run_variant(name, {**over, **common}, data, nerf, work, args.minutes) for name, over in [
         ("baseline", dict(triplet="none", rvs=False, render_pairs=False)),
         ("dfnet (mining+rvs)", dict(triplet="mining", rvs=True)),
@@ -73,8 +73,8 @@ def main() -> None:
     lines = [
         "## DFNet on real frames: 7-Scenes redkitchen seq-01 150-199",
         "",
-        f"Command: `.venv/bin/python -m bench.apr_redkitchen --minutes {args.minutes} --nerf-minutes "
-        f"{args.nerf_minutes} --threads {args.threads}`. Machine: {machine()}; {args.load_note}. Split: even "
+        f"Command: `.venv/bin/python -m bench.apr_redkitchen --minutes {args.minutes} --nerf-steps "
+        f"{args.nerf_steps} --threads {args.threads}`. Machine: {machine()}; {args.load_note}. Split: even "
         "frame numbers train (25, of which 2 held out for selection), odd frames test (25). CPU preset "
         "`synthetic` (VGG16 at 1/4 width, 60x80 input, renders 30x40, random init); budget in process CPU "
         "time, NeRF-H rendering included. NeRF-H: grid field trained on the 25 train frames only.",

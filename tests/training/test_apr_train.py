@@ -134,3 +134,14 @@ def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
     result = json.loads(out[out.index("{"):])
     assert result["n"] == 6 and result["split"] == "test"
     assert main(["train", str(scene), "--out", str(tmp_path / "x"), "--preset", "synthetic", "--epochs", "1"]) == 2
+
+
+def test_eval_with_refinement_uses_renderer(scene, tmp_path):
+    r = FloorRenderer()
+    run = train_dfnet(scene, None, tmp_path / "run", replace(TINY, epochs=1), renderer=r, progress=False)
+    p0 = predict_split(run, "test")
+    p = predict_split(run, "test", refine=2, renderer=r)
+    assert p.loss is not None and p.loss.shape == (6,) and np.isfinite(p.loss).all()
+    assert not np.allclose(p.world_from_cam, p0.world_from_cam)  # the refinement moved the poses
+    res = evaluate_run(run, "test", refine=2, renderer=r)
+    assert res["refine"] == 2 and (run / "eval-test-refine2.json").is_file()

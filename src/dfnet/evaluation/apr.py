@@ -77,13 +77,16 @@ def _timed(fn, device: torch.device):
     return out, time.perf_counter() - t0
 
 
-def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int, run_cfg: dict):
-    from dfnet.models.nerfh import load_nerf
+def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int, run_cfg: dict,
+            renderer=None):
     from dfnet.training.refine import refine_config_for_run, refine_poses
 
-    if nerf_run is None:
-        raise ConfigError("--refine needs the run's NeRF-H, but its config.json names none")
-    renderer = load_nerf(nerf_run, device)
+    if renderer is None:
+        from dfnet.models.nerfh import load_nerf
+
+        if nerf_run is None:
+            raise ConfigError("--refine needs the run's NeRF-H, but its config.json names none")
+        renderer = load_nerf(nerf_run, device)
     poses, losses = [], []
     for i in range(0, len(frames), batch):
         sl = slice(i, i + batch)
@@ -95,8 +98,12 @@ def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, devi
 
 
 def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batch: int = 16,
-                  device: str | torch.device | None = None) -> Predictions:
-    """Predict every frame of ``split`` of the run's dataset with its selected model (``RUN/model.pt``)."""
+                  device: str | torch.device | None = None, renderer=None) -> Predictions:
+    """Predict every frame of ``split`` of the run's dataset with its selected model (``RUN/model.pt``).
+
+    ``refine`` > 0 refines each pose by that many steps of direct feature matching against the run's
+    NeRF-H (``renderer`` overrides loading it, for tests).
+    """
     from dfnet.models.dfnet import load_dfnet
 
     run = Path(run)
@@ -117,7 +124,7 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
     loss = None
     if refine > 0:
         (apr, loss_t), t_ref = _timed(
-            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, run_cfg), dev)
+            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, run_cfg, renderer), dev)
         seconds += t_ref
         apr = apr.double()
         loss = loss_t.double().cpu().numpy()

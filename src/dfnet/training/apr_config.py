@@ -114,12 +114,13 @@ PRESETS: dict[str, DfnetTrainConfig] = {
     "7scenes": DfnetTrainConfig(),
     "cambridge": DfnetTrainConfig(input_hw=(240, 427), render_hw=(60, 106), rvs_trans=3.0, rvs_rot_deg=7.5,
                                   rvs_d_max=1.0),
-    # CPU preset: the same VGG16 topology at a quarter of the channels, 60x80 input, renders at 30x40
-    # (the paper's 1/4 ratio would be 15x20: too coarse), random init (no ImageNet weights offline),
-    # the paper's learning rate, and schedules scaled to the few epochs a couple of CPU minutes allow.
-    "synthetic": DfnetTrainConfig(width_mult=0.25, adapt_channels=16, feature_channels=32, weights="random",
+    # CPU preset: the same VGG16 topology at a quarter of the channels (feature heads at 1/8: 8 -> 16),
+    # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (no
+    # ImageNet weights offline), the paper's learning rate, RVS every 5 epochs and schedules scaled to
+    # the few tens of epochs a couple of CPU minutes allow.
+    "synthetic": DfnetTrainConfig(width_mult=0.25, adapt_channels=8, feature_channels=16, weights="random",
                                   input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper", lr=1e-4,
-                                  rvs_every=2, plateau_patience=10, early_stop_patience=40, epochs=400,
+                                  rvs_every=5, plateau_patience=10, early_stop_patience=40, epochs=400,
                                   minutes=2.0, checkpoint_every_s=30.0),
 }
 
