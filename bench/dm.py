@@ -184,7 +184,10 @@ def main() -> None:
     ap.add_argument("--skip", nargs="*", default=[], help="finetune variants to skip (e.g. nerfw levels012)")
     ap.add_argument("--quick", action="store_true", help="tiny budgets (a smoke run, numbers meaningless)")
     ap.add_argument("--load-note", default="", help="note on machine load, printed with the results")
+    ap.add_argument("--threads", type=int, help="torch threads (1 is much faster on a CPU shared with other jobs)")
     a = ap.parse_args()
+    if a.threads:
+        torch.set_num_threads(a.threads)
     if a.quick:
         a.minutes, a.nerf_minutes, a.dfnet_minutes, a.refine_frames = 0.2, 0.5, 0.3, 4
     work = a.work
