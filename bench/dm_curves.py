@@ -25,8 +25,7 @@ from dfnet.training.matching import (
 
 TRANS_M = (0.0, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
 ROT_DEG = (0.0, 1.0, 2.5, 5.0, 10.0, 15.0, 25.0)
-EXPOSURES = {"as captured": (1.0, 1.0), "darker (x0.5, gamma 0.8)": (0.5, 0.8),
-             "brighter (x1.8, gamma 1.25)": (1.8, 1.25)}
+EXPOSURES = {"as captured": (1.0, 1.0), "darker (x0.7)": (0.7, 1.0), "brighter (x1.4, gamma 1.1)": (1.4, 1.1)}
 LOSSES = ("feature per_channel", "feature per_pixel", "photometric")
 
 
