@@ -1,7 +1,7 @@
-"""DFNet ablation on the synthetic scene at equal wall-clock budget (paper table 4(b), fig. 6a).
+"""DFNet ablation on the synthetic scene at an equal time budget (paper table 4(b), fig. 6a).
 
-Run: ``.venv/bin/python -m bench.apr [--minutes 2] [--work runs/bench-apr] [--threads 2]`` (``--quick`` for a
-short smoke run). The synthetic scene and its NeRF-H are made in ``--work`` when absent (or pass
+Run: ``.venv/bin/python -m bench.apr [--minutes 3] [--work runs/bench-apr] [--threads 1] [--clock process]``
+(``--quick`` for a short smoke run). The synthetic scene and its NeRF-H are made in ``--work`` when absent (or pass
 ``--scene``/``--nerf``); every training run whose folder holds a finished ``metrics.json`` is reused, so an
 interrupted benchmark continues. Writes the ``apr`` section of docs/benchmarks.md and docs/bench-apr.json.
 
@@ -52,7 +52,7 @@ def slug(name: str) -> str:
     return "".join(c if c.isalnum() else "-" for c in name).strip("-").replace("--", "-")
 
 
-def ensure_scene_and_nerf(work: Path, scene: Path | None, nerf: Path | None, nerf_minutes: float):
+def ensure_scene_and_nerf(work: Path, scene: Path | None, nerf: Path | None, nerf_steps: int):
     if scene is None:
         scene = work / "scene"
         if not (scene / "scene.json").is_file():
@@ -66,8 +66,8 @@ def ensure_scene_and_nerf(work: Path, scene: Path | None, nerf: Path | None, ner
             from dfnet.training.nerf import preset as nerf_preset
             from dfnet.training.nerf import train_nerf
 
-            log(f"training NeRF-H for {nerf_minutes} min in {nerf}")
-            cfg = nerf_preset("synthetic", minutes=nerf_minutes)
+            log(f"training NeRF-H for {nerf_steps} steps in {nerf}")
+            cfg = nerf_preset("synthetic", minutes=None, steps=nerf_steps)
             train_nerf(scene, nerf, cfg, resume=(nerf / "checkpoint.pt").is_file())
     return scene, nerf
 
@@ -113,7 +113,7 @@ def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path,
 def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
     base = next((r for r in rows if r["variant"] == "baseline"), None)
     lines = [
-        "## DFNet ablation (synthetic scene, CPU preset, equal wall-clock)",
+        "## DFNet ablation (synthetic scene, CPU preset, equal time budget)",
         "",
         f"Command: `.venv/bin/python -m bench.apr --minutes {args.minutes} --threads {args.threads} --clock "
         f"{args.clock}`{' --quick' if args.quick else ''}. Machine: {machine()}; torch threads {args.threads}; "
@@ -145,11 +145,11 @@ def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--minutes", type=float, default=2.0, help="training budget per variant")
+    ap.add_argument("--minutes", type=float, default=3.0, help="training budget per variant")
     ap.add_argument("--work", type=Path, default=ROOT / "runs" / "bench-apr")
     ap.add_argument("--scene", type=Path, default=None)
     ap.add_argument("--nerf", type=Path, default=None)
-    ap.add_argument("--nerf-minutes", type=float, default=4.0)
+    ap.add_argument("--nerf-steps", type=int, default=1500, help="NeRF-H steps (CPU preset grid field)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1: fastest for these small nets)")
     ap.add_argument("--clock", choices=["wall", "process"], default="process",
                     help="budget clock: process CPU time (robust to other jobs on a shared machine) or wall time")
@@ -162,7 +162,7 @@ def main() -> None:
     if args.quick:
         args.minutes = 0.25
     args.work.mkdir(parents=True, exist_ok=True)
-    scene, nerf = ensure_scene_and_nerf(args.work, args.scene, args.nerf, args.nerf_minutes)
+    scene, nerf = ensure_scene_and_nerf(args.work, args.scene, args.nerf, args.nerf_steps)
     names = args.only or [n for n in VARIANTS if not (args.quick and "efficientnet" in n)]
     work = args.work / f"{args.minutes:g}min"
     rows = [run_variant(n, {**VARIANTS[n], "budget_clock": args.clock}, scene, nerf, work, args.minutes)
