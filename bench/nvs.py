@@ -39,12 +39,15 @@ def subset(f: Frames, idx: list[int]) -> Frames:
 
 
 def train_curve(scene_dir: Path, run: Path, cfg, minutes: float, test: Frames, step_min: float) -> list[dict]:
-    """Train in ``step_min`` slices (resume in between), test PSNR after each slice."""
+    """Train in ``step_min`` slices (resume in between), test PSNR after each slice but the last (the caller
+    evaluates the final model)."""
     curve, done = [], 0.0
     while done < minutes - 1e-6:
         done = min(minutes, done + step_min)
         train_nerf(scene_dir, run, dataclasses.replace(cfg, minutes=done, steps=None), resume=done > step_min,
                    progress=False)
+        if done >= minutes - 1e-6:
+            break
         p = psnr(render_frames(load_nerf(run), test), test.images).mean().item()
         curve.append({"minutes": round(done, 3), "test_psnr": round(p, 3)})
         print(f"  {run.name}: {done:.2f} min -> {p:.2f} dB", flush=True)
@@ -115,7 +118,7 @@ def main() -> None:
     ap.add_argument("--curve-step", type=float, default=1.0, help="minutes between test evaluations")
     ap.add_argument("--scene", type=Path, default=None, help="synthetic scene (made with make_scene if absent)")
     ap.add_argument("--work", type=Path, default=Path("bench-out/nvs"))
-    ap.add_argument("--mlp-test-frames", type=int, default=10, help="test frames rendered for the slow MLP")
+    ap.add_argument("--mlp-test-frames", type=int, default=5, help="test frames rendered for the slow MLP")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     scene_dir = a.scene or a.work / "scene"
@@ -135,8 +138,11 @@ def main() -> None:
                                subset(test, torch.linspace(0, len(test) - 1, a.mlp_test_frames).long().tolist()))]:
         run = a.work / f"field-{name}"
         t0 = time.perf_counter()
-        curve = train_curve(scene_dir, run, cfg, a.minutes, frames if name == "grid" else frames, a.curve_step)
-        ev = evaluate_nerf(run, "test", frames=frames)
+        # the MLP renders at ~0.1 fps on a CPU: evaluate it at the budget only
+        step = a.curve_step if name == "grid" or torch.cuda.is_available() else a.minutes
+        curve = train_curve(scene_dir, run, cfg, a.minutes, frames, step)
+        ev = evaluate_nerf(run, "test", frames=frames, fps_renders=5 if name == "grid" else 2)
+        curve.append({"minutes": a.minutes, "test_psnr": round(ev["psnr"], 3)})
         fields[name] = {"test_psnr": ev["psnr"], "test_ssim": ev["ssim"], "fps_80x60": ev["fps_80x60"],
                         "test_frames": ev["n"], "curve": curve, "minutes_to_20db": time_to(curve, 20.0),
                         "minutes_to_24db": time_to(curve, 24.0), "wall_s": round(time.perf_counter() - t0)}

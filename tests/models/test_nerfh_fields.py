@@ -108,3 +108,23 @@ def test_render_shape_and_finite_difference_pose_gradient():
               - (r.render(pose.detach() - dp, k, (3, 4), hist) * weights).sum()) / (2 * eps)
         assert abs(fd.item() - grad[i].item()) < 1e-5 * max(1.0, abs(fd.item())), (i, fd.item(), grad[i].item())
     assert grad.abs().max() > 0
+
+
+def test_match_exposure_recovers_a_known_exposure():
+    from dfnet.data.images import luma_histogram
+    from dfnet.models.nerfh import match_exposure
+
+    img = torch.rand(2, 3, 30, 40, generator=torch.Generator().manual_seed(0)) ** 2
+    true = torch.tensor([[0.4] * 3 + [0.0] * 3, [-0.5] * 3 + [-0.15] * 3])
+    flat = lambda x: x.permute(0, 2, 3, 1).reshape(-1, 3)  # noqa: E731
+    target = apply_exposure(flat(img), true.repeat_interleave(1200, 0))
+    found = match_exposure(img, luma_histogram(target.reshape(2, 30, 40, 3).permute(0, 3, 1, 2)))
+    err = (apply_exposure(flat(img), found.repeat_interleave(1200, 0)) - target).square().mean()
+    assert -10 * torch.log10(err) > 28
+
+
+def test_match_mapping_uses_frame_exposure_in_training_and_matching_at_render():
+    app = Appearance("histogram", "match", n_frames=4)
+    codes = app(torch.full((3, 10), 0.1), torch.tensor([0, 1, 3]))
+    assert codes.exposure.shape == (3, 6) and codes.exposure.abs().max() == 0
+    assert app(torch.full((3, 10), 0.1)).exposure is None and app.needs_matching

@@ -23,7 +23,7 @@ class NerfTrainOptions:
     """Field kind."""
     appearance: Literal["histogram", "frame", "none"] | None = arg(None, help="appearance conditioning")
     """Appearance conditioning."""
-    mapping: Literal["auto", "lookup", "linear", "exposure"] | None = arg(None, help="histogram mapping")
+    mapping: Literal["auto", "lookup", "linear", "exposure", "match"] | None = arg(None, help="histogram mapping")
     """Histogram mapping."""
     minutes: float | None = arg(None, help="training time budget in minutes")
     """Time budget."""

@@ -82,7 +82,7 @@ def render_fps(renderer: NerfRenderer, frames: Frames, hw: tuple[int, int] = (60
 
 
 def evaluate_nerf(run: str | Path, split: str = "test", *, device: str | torch.device = "cpu",
-                  data: str | Path | None = None, frames: Frames | None = None) -> dict:
+                  data: str | Path | None = None, frames: Frames | None = None, fps_renders: int = 5) -> dict:
     """PSNR and SSIM (means over the split's frames, each rendered with its own histogram at the
     training resolution) and single-image render speed at 80x60. Keys: psnr, ssim, fps_80x60, n,
     psnr_per_frame."""
@@ -92,7 +92,7 @@ def evaluate_nerf(run: str | Path, split: str = "test", *, device: str | torch.d
     pred = render_frames(renderer, frames)
     p = psnr(pred, frames.images)
     s = ssim(pred, frames.images)
-    return {"psnr": float(p.mean()), "ssim": float(s.mean()), "fps_80x60": render_fps(renderer, frames),
+    return {"psnr": float(p.mean()), "ssim": float(s.mean()), "fps_80x60": render_fps(renderer, frames, n=fps_renders),
             "n": len(frames), "psnr_per_frame": [round(float(v), 3) for v in p]}
 
 

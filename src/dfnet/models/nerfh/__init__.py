@@ -3,7 +3,13 @@
 Later stages use :func:`load_nerf` and :class:`NerfRenderer` only.
 """
 
-from dfnet.models.nerfh.appearance import Appearance, AppearanceCodes, apply_exposure, histogram_statistics
+from dfnet.models.nerfh.appearance import (
+    Appearance,
+    AppearanceCodes,
+    apply_exposure,
+    histogram_statistics,
+    match_exposure,
+)
 from dfnet.models.nerfh.field import RadianceField, nerfw_loss
 from dfnet.models.nerfh.grid import GridField, GridFieldConfig
 from dfnet.models.nerfh.mlp import MlpField, NerfW
@@ -22,5 +28,6 @@ __all__ = [
     "build_field",
     "histogram_statistics",
     "load_nerf",
+    "match_exposure",
     "nerfw_loss",
 ]

@@ -49,9 +49,9 @@ class GridFieldConfig:
     """Condition the colour on the view direction (2-frequency encoding); off for Lambertian scenes."""
     proposal_resolution: int = 48
     """Side of the dense proposal density volume."""
-    n_proposal: int = 48
+    n_proposal: int = 32
     """Uniform bins per ray for the proposal pass."""
-    n_samples: int = 24
+    n_samples: int = 16
     """Fine bins per ray resampled from the proposal weights (the expensive field evaluations)."""
     transient: bool = True
     """Keep NeRF-W's transient density, colour and beta heads."""

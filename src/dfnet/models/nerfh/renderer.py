@@ -18,7 +18,7 @@ from torch import Tensor
 from dfnet.data.normalization import Normalization
 from dfnet.errors import CheckpointError
 from dfnet.geometry import camera_rays, pixel_grid
-from dfnet.models.nerfh.appearance import Appearance
+from dfnet.models.nerfh.appearance import Appearance, apply_exposure, match_exposure
 from dfnet.models.nerfh.field import RadianceField
 from dfnet.models.nerfh.grid import GridField, GridFieldConfig
 from dfnet.models.nerfh.mlp import MlpField
@@ -79,7 +79,13 @@ class NerfRenderer:
         out = self.render_rays_nerf(pose_nerf, intrinsics, hw, hist)
         rgb = out.rgb if self.transient_at_test else out.rgb_static
         b, (h, w) = world_from_cam_apr.shape[0], hw
-        return rgb.reshape(b, int(h), int(w), 3).permute(0, 3, 1, 2)
+        img = rgb.reshape(b, int(h), int(w), 3).permute(0, 3, 1, 2)
+        if self.field.appearance.needs_matching:
+            params = match_exposure(img, hist.to(img.dtype))  # a constant: gradients flow through the render
+            img = apply_exposure(img.permute(0, 2, 3, 1).reshape(-1, 3),
+                                 params.repeat_interleave(int(h) * int(w), 0)).reshape(b, int(h), int(w), 3)
+            img = img.permute(0, 3, 1, 2)
+        return img
 
 
 def load_nerf(run: str | Path, device: str | torch.device = "cpu") -> NerfRenderer:
