@@ -21,7 +21,8 @@ def scene(tmp_path_factory):
 
 
 def _cfg(**kw):
-    cfg = preset("synthetic", size_hw=(6, 8), rays_per_step=64, checkpoint_seconds=1e9, lr_final=1e-2, **kw)
+    cfg = preset("synthetic", size_hw=(6, 8), rays_per_step=64, checkpoint_seconds=1e9, lr=1e-2,
+                 lr_final=1e-2, **kw)  # a constant rate: the schedule of a 3-step run differs from a 6-step one
     return dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, resolutions=(8, 16), proposal_resolution=8,
                                                              n_proposal=12, n_samples=6))
 
