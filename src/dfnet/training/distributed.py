@@ -16,7 +16,9 @@ Only rank 0 logs, shows progress bars and writes checkpoints (:attr:`DistContext
 
 from __future__ import annotations
 
+import atexit
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import torch
@@ -61,6 +63,7 @@ def init_distributed(device: str | None = None) -> DistContext:
         dev = torch.device("cuda", local)
     if not dist.is_initialized():
         dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
+        atexit.register(_destroy)
     return DistContext(rank=rank, world_size=world, local_rank=local, device=dev)
 
 
@@ -83,6 +86,38 @@ def all_gather_cat(x: Tensor, ctx: DistContext) -> Tensor:
     from torch.distributed.nn.functional import all_gather
 
     return torch.cat(all_gather(x), dim=0)
+
+
+def average_gradients(params: Iterable[nn.Parameter], ctx: DistContext) -> None:
+    """Replace each parameter's ``.grad`` by its mean over ranks (one all-reduce per dtype), in place.
+
+    The exact DDP equivalent for models whose loss is computed through methods other than ``forward``
+    (NeRF fields: ``render`` + ``loss``). Parameters without a gradient are skipped; the set of such
+    parameters must be the same on every rank (it is when it follows from the model's structure).
+    """
+    if not ctx.enabled:
+        return
+    by_dtype: dict[torch.dtype, list[Tensor]] = {}
+    for p in params:
+        if p.grad is not None:
+            by_dtype.setdefault(p.grad.dtype, []).append(p.grad)
+    for grads in by_dtype.values():
+        flat = torch.cat([g.reshape(-1) for g in grads])
+        dist.all_reduce(flat)
+        flat /= ctx.world_size
+        offset = 0
+        for g in grads:
+            g.copy_(flat[offset : offset + g.numel()].view_as(g))
+            offset += g.numel()
+
+
+def all_reduce_sum(x: Tensor, ctx: DistContext) -> Tensor:
+    """Sum of ``x`` over ranks (no gradient); every rank receives the same values."""
+    if not ctx.enabled:
+        return x
+    y = x.detach().clone()
+    dist.all_reduce(y)
+    return y
 
 
 def all_reduce_mean(x: Tensor, ctx: DistContext) -> Tensor:
@@ -144,5 +179,10 @@ def barrier(ctx: DistContext) -> None:
 
 
 def cleanup(ctx: DistContext) -> None:
-    if ctx.enabled and dist.is_initialized():
+    if ctx.enabled:
+        _destroy()
+
+
+def _destroy() -> None:
+    if dist.is_available() and dist.is_initialized():
         dist.destroy_process_group()

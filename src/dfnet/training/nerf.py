@@ -7,6 +7,11 @@ continuing exactly (model, optimiser, step, elapsed time, every RNG). A non-fini
 
 Run folder: ``config.json``, ``normalization.json``, ``checkpoint.pt`` (training state), ``model.pt``
 (``field_spec`` + weights, what :func:`dfnet.models.nerfh.load_nerf` reads).
+
+Under ``torchrun`` (see :mod:`dfnet.training.distributed`) every rank draws the same global ray batch,
+renders its ``jitter_shards / world_size`` shards (each jittered by its own (seed, step, shard) generator),
+and gradients are averaged over ranks; only rank 0 writes the run folder and shows the bar. A 1-process
+run with ``jitter_shards=N`` follows the same trajectory as an N-process run up to float noise.
 """
 
 from __future__ import annotations
@@ -22,11 +27,11 @@ from torch import Tensor
 
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
-from dfnet.device import pick_device
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import camera_rays, pixel_grid
 from dfnet.models.nerfh.renderer import build_field
 from dfnet.training.checkpoint import load_checkpoint, save_checkpoint
+from dfnet.training.distributed import DistContext, all_reduce_sum, average_gradients, barrier, init_distributed
 from dfnet.training.nerf_bounds import scene_box
 from dfnet.training.nerf_config import PRESETS, NerfTrainConfig, preset
 from dfnet.training.runstate import Every, StopRequest, read_run_config, rng_state, set_rng_state, write_run_config
@@ -89,6 +94,33 @@ def _draw(rays: dict[str, Tensor], config: NerfTrainConfig, n_pixels: int, g: to
     return torch.randint(n_images * n_pixels, (config.rays_per_step,), generator=g, device=dev)
 
 
+def _shard_seed(seed: int, step: int, shard: int) -> int:
+    return ((seed * 1_000_003 + step) * 4099 + shard) % (2**63)
+
+
+def _render_loss(field, rays, idx, norm, step, config, g, ctx: DistContext):
+    """This rank's loss for the global ray batch ``idx`` (mean over its jitter shards) and its terms."""
+    shards = config.jitter_shards
+    if shards == 1:
+        img = rays["image"][idx]
+        out_r = field.render(rays["origins"][idx], rays["dirs"][idx], rays["hist"][img], img, near=norm.near,
+                             far=norm.far, perturb=True, generator=g)
+        return field.loss(out_r, rays["rgb"][idx], step)
+    per_rank = shards // ctx.world_size
+    losses, terms = [], {}
+    for k in range(ctx.rank * per_rank, (ctx.rank + 1) * per_rank):
+        part = idx.chunk(shards)[k]
+        gk = torch.Generator(device=idx.device).manual_seed(_shard_seed(config.seed, step, k))
+        img = rays["image"][part]
+        out_r = field.render(rays["origins"][part], rays["dirs"][part], rays["hist"][img], img, near=norm.near,
+                             far=norm.far, perturb=True, generator=gk)
+        loss_k, terms_k = field.loss(out_r, rays["rgb"][part], step)
+        losses.append(loss_k)
+        for name, v in terms_k.items():
+            terms[name] = terms.get(name, 0) + v / per_rank
+    return sum(losses) / per_rank, terms
+
+
 def _save(run: Path, field, opt, spec, config, step, elapsed, g) -> None:
     save_checkpoint(run / "checkpoint.pt", {
         "stage": "nerf", "field_spec": spec, "model": field.state_dict(), "optimizer": opt.state_dict(),
@@ -116,7 +148,8 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
     from tqdm import tqdm
 
     run = Path(out)
-    dev = pick_device(str(device) if device is not None else None)
+    ctx = init_distributed(str(device) if device is not None else None)
+    dev = ctx.device
     ckpt = None
     if resume and (run / "checkpoint.pt").is_file():
         ckpt = load_checkpoint(run / "checkpoint.pt")
@@ -126,13 +159,19 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
         log.warning("%s: nothing to resume (no checkpoint.pt); starting afresh", run)
     if config.steps is None and config.minutes is None:
         raise ConfigError("NeRF training needs --steps or --minutes")
+    if config.jitter_shards == 1 and ctx.enabled:
+        config = dataclasses.replace(config, jitter_shards=ctx.world_size)
+    if config.jitter_shards % ctx.world_size or config.rays_per_step % config.jitter_shards:
+        raise ConfigError(f"jitter_shards {config.jitter_shards} must be a multiple of the {ctx.world_size} "
+                          f"processes and divide rays_per_step {config.rays_per_step}")
     scene = load_scene(data)
     hw = training_hw(scene, config)
     frames = load_frames(scene, config.split, hw)
     norm = scene.normalization
-    run.mkdir(parents=True, exist_ok=True)
-    norm.save(run / "normalization.json")
-    write_run_config(run, "nerf", dataclasses.asdict(config), data=str(Path(data).resolve()), hw=list(hw))
+    if ctx.is_main:
+        run.mkdir(parents=True, exist_ok=True)
+        norm.save(run / "normalization.json")
+        write_run_config(run, "nerf", dataclasses.asdict(config), data=str(Path(data).resolve()), hw=list(hw))
 
     torch.manual_seed(config.seed)
     spec = ckpt["field_spec"] if ckpt else {
@@ -157,7 +196,8 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
     n_pixels = hw[0] * hw[1]
     by_time = config.steps is None
     bar = tqdm(total=round(config.minutes * 60) if by_time else config.steps, initial=round(elapsed) if by_time
-               else step, unit="s" if by_time else "step", desc="nerf", disable=not progress, dynamic_ncols=True)
+               else step, unit="s" if by_time else "step", desc="nerf", disable=not (progress and ctx.is_main),
+               dynamic_ncols=True)
     timer, mse_avg = Every(config.checkpoint_seconds), None
     field.train()
     with StopRequest() as stop:
@@ -167,28 +207,36 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
             for group in opt.param_groups:
                 group["lr"] = _lr(config, step, frac, len(frames))
             idx = _draw(rays, config, n_pixels, g)
-            img = rays["image"][idx]
-            out_r = field.render(rays["origins"][idx], rays["dirs"][idx], rays["hist"][img], img, near=norm.near,
-                                 far=norm.far, perturb=True, generator=g)
-            loss, terms = field.loss(out_r, rays["rgb"][idx], step)
-            if not torch.isfinite(loss):
+            loss, terms = _render_loss(field, rays, idx, norm, step, config, g, ctx)
+            if ctx.enabled:  # every rank sees the same mean loss, stop flag and step time
+                shared = all_reduce_sum(torch.stack([loss.detach(), torch.tensor(float(stop.requested), device=dev)]),
+                                        ctx)
+                loss_all, stop.requested = shared[0] / ctx.world_size, bool(shared[1] > 0)
+            else:
+                loss_all = loss
+            if not torch.isfinite(loss_all):
                 raise TrainingDiverged(f"{run}: non-finite NeRF loss at step {step} "
                                        f"({ {k: float(v) for k, v in terms.items()} }); last good checkpoint kept")
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            average_gradients(field.parameters(), ctx)
             opt.step()
             step += 1
             dt = time.perf_counter() - t0
+            if ctx.enabled:  # the same clock on every rank, so a time budget ends on the same step
+                dt = float(all_reduce_sum(torch.tensor([dt], device=dev), ctx)[0]) / ctx.world_size
             elapsed += dt
             mse = float(terms["mse"].detach())
             mse_avg = mse if mse_avg is None else 0.95 * mse_avg + 0.05 * mse
             bar.update(dt if by_time else 1)
             if step % 10 == 0:
                 bar.set_postfix(step=step, psnr=f"{-10 * math.log10(max(mse_avg, 1e-10)):.2f}")
-            if timer.due():
+            if timer.due() and ctx.is_main:
                 _save(run, field, opt, spec, config, step, elapsed, g)
     bar.close()
-    _save(run, field, opt, spec, config, step, elapsed, g)
+    if ctx.is_main:
+        _save(run, field, opt, spec, config, step, elapsed, g)
+    barrier(ctx)
     log.info("%s: NeRF-H %s trained %d steps in %.0f s%s", run, config.field, step, elapsed,
              " (stopped by signal)" if stop.requested else "")
     return run

@@ -46,6 +46,11 @@ class NerfTrainConfig:
     """Seconds between periodic checkpoints."""
     seed: int = 0
     """Seed of the ray and sample draws (and of the field initialisation)."""
+    jitter_shards: int = 1
+    """1: the sample jitter comes from the run's generator. N > 1: the step's rays are rendered as N equal
+    shards, shard k jittered by a generator seeded from (seed, step, k), so a run under ``torchrun`` with
+    N (or any divisor of N) processes follows the same trajectory as a 1-process run with this value
+    (set automatically to the number of processes when left at 1)."""
     split: str = "train"
     """Split the field is trained on."""
     grid: GridFieldConfig = dc_field(default_factory=GridFieldConfig)
