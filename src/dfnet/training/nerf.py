@@ -216,7 +216,8 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
                 loss_all = loss
             if not torch.isfinite(loss_all):
                 raise TrainingDiverged(f"{run}: non-finite NeRF loss at step {step} "
-                                       f"({ {k: float(v) for k, v in terms.items()} }); last good checkpoint kept")
+                                       f"({ {k: float(v.detach()) for k, v in terms.items()} }); "
+                                       "last good checkpoint kept")
             opt.zero_grad(set_to_none=True)
             loss.backward()
             average_gradients(field.parameters(), ctx)
