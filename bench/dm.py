@@ -180,7 +180,7 @@ def main() -> None:
     ap.add_argument("--scene", type=Path, help="existing synthetic scene")
     ap.add_argument("--nerf-minutes", type=float, default=5.0)
     ap.add_argument("--dfnet-minutes", type=float, default=2.0)
-    ap.add_argument("--refine-frames", type=int, default=20)
+    ap.add_argument("--refine-frames", type=int, default=10)
     ap.add_argument("--skip", nargs="*", default=[], help="finetune variants to skip (e.g. nerfw levels012)")
     ap.add_argument("--quick", action="store_true", help="tiny budgets (a smoke run, numbers meaningless)")
     ap.add_argument("--load-note", default="", help="note on machine load, printed with the results")
@@ -202,7 +202,7 @@ def main() -> None:
     log("loss-vs-offset curves")
     loc = RunLocalizer(dfnet, nerf_run=nerf)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
-    curves = offset_losses(loc.model, loc.renderer, frames, n_frames=4 if a.quick else 12, n_dirs=2 if a.quick else 4,
+    curves = offset_losses(loc.model, loc.renderer, frames, n_frames=4 if a.quick else 8, n_dirs=2 if a.quick else 3,
                            render_scale=loc.refine_config.matching.render_scale)
     mono_upto = 3  # 0.1 m and 5 degrees
     curves["mono_upto"] = mono_upto
@@ -236,10 +236,10 @@ def main() -> None:
     lrs = {"rot 0.01 / trans 0.01": RefineConfig(lr_rot=0.01, lr_trans=0.01),
            "rot 0.003 / trans 0.003": RefineConfig(lr_rot=0.003, lr_trans=0.003),
            "rot 0.01 / trans 0.1 (NeFeS)": RefineConfig(lr_rot=0.01, lr_trans=0.1)}
-    res["refine"] = {"dfnet": refine_gains(dfnet, scene, a.refine_frames, (10, 50), lrs)}
+    res["refine"] = {"dfnet": refine_gains(dfnet, scene, a.refine_frames, (10, 30), lrs)}
     if "feature" in res["finetune"]:
         res["refine"]["dfnet_dm"] = refine_gains(Path(res["finetune"]["feature"]["run"]), scene, a.refine_frames,
-                                                 (10, 50), {"rot 0.01 / trans 0.01": lrs["rot 0.01 / trans 0.01"]})
+                                                 (10, 30), {"rot 0.01 / trans 0.01": lrs["rot 0.01 / trans 0.01"]})
     _save(res, a)
     log("done")
 
