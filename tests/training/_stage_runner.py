@@ -25,16 +25,26 @@ def nerf_config(overrides: dict):
     return dataclasses.replace(cfg, **overrides)
 
 
+def dfnet_config(overrides: dict):
+    from dfnet.training.apr import DfnetTrainConfig
+
+    cfg = DfnetTrainConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=(32, 48),
+                           render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=1, epochs=2,
+                           batch_size=2, val_fraction=0.2, render_batch=16)
+    return dataclasses.replace(cfg, **overrides)
+
+
 def main(spec_path: str) -> None:
     spec = json.loads(open(spec_path).read())
+    torch.set_num_threads(spec.get("threads", 1))  # 2: another summation order, for a float-noise baseline
+    if spec.get("sgd"):  # plain SGD instead of Adam: linear in the gradients, so float noise stays noise
+        torch.optim.Adam = lambda params, lr: torch.optim.SGD(params, lr=lr)
     if spec["stage"] == "nerf":
         from dfnet.training.nerf import train_nerf
 
         train_nerf(spec["scene"], spec["out"], nerf_config(spec.get("config", {})), resume=spec.get("resume", False),
                    device="cpu", progress=False)
     elif spec["stage"] == "dfnet":
-        from apr_spec import dfnet_config  # noqa: PLC0415 (the test folder is on sys.path)
-
         from dfnet.training.apr import train_dfnet
 
         train_dfnet(spec["scene"], spec["nerf"], spec["out"], dfnet_config(spec.get("config", {})),

@@ -1,4 +1,8 @@
-"""2-process (torchrun, gloo, CPU) stage training equals 1-process training at the same global batch."""
+"""2-process (torchrun, gloo, CPU) stage training equals 1-process training at the same global batch.
+
+Each pair of runs goes through ``_stage_runner.py`` subprocesses (one thread, deterministic algorithms);
+the 1-process and the torchrun run start together to save wall time.
+"""
 
 import json
 import os
@@ -27,31 +31,61 @@ def _env():
     return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([src, str(HERE)])}
 
 
-def run_stage(spec: dict, tmp: Path, nproc: int = 1) -> None:
-    path = tmp / f"spec-{Path(spec['out']).name}.json"
-    path.write_text(json.dumps(spec))
-    if nproc == 1:
-        cmd = [sys.executable, str(RUNNER), str(path)]
-    else:
-        cmd = [str(TORCHRUN), "--standalone", f"--nproc_per_node={nproc}", str(RUNNER), str(path)]
-    res = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=120)
-    assert res.returncode == 0, res.stderr[-3000:]
+def run_stages(*runs: tuple[dict, int], tmp: Path) -> None:
+    """Run each (spec, number of processes) at the same time and wait for all."""
+    procs = []
+    for spec, nproc in runs:
+        path = tmp / f"spec-{Path(spec['out']).name}.json"
+        path.write_text(json.dumps(spec))
+        cmd = [sys.executable, str(RUNNER), str(path)] if nproc == 1 else [
+            str(TORCHRUN), "--standalone", f"--nproc_per_node={nproc}", str(RUNNER), str(path)]
+        procs.append(subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+    for p in procs:
+        _, err = p.communicate(timeout=180)
+        assert p.returncode == 0, err[-3000:]
 
 
-def max_weight_diff(a: Path, b: Path) -> float:
-    wa, wb = load_checkpoint(a / "model.pt")["model"], load_checkpoint(b / "model.pt")["model"]
+def max_weight_diff(a: Path, b: Path, name: str = "model.pt") -> float:
+    wa, wb = load_checkpoint(a / name)["model"], load_checkpoint(b / name)["model"]
     assert wa.keys() == wb.keys()
     return max(float((wa[k].double() - wb[k].double()).abs().max()) for k in wa if wa[k].is_floating_point())
 
 
-def test_nerf_two_processes_match_one(scene, tmp_path):
+@pytest.fixture(scope="module")
+def nerf_runs(scene, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ddpnerf")
     cfg = {"steps": 4, "jitter_shards": 2, "checkpoint_seconds": 1e9}
-    one, two = tmp_path / "one", tmp_path / "two"
-    run_stage({"stage": "nerf", "scene": str(scene), "out": str(one), "config": cfg}, tmp_path)
-    run_stage({"stage": "nerf", "scene": str(scene), "out": str(two), "config": {**cfg, "jitter_shards": 1}},
-              tmp_path, nproc=2)
+    one, two = tmp / "one", tmp / "two"
+    run_stages(({"stage": "nerf", "scene": str(scene), "out": str(one), "config": cfg}, 1),
+               ({"stage": "nerf", "scene": str(scene), "out": str(two), "config": {**cfg, "jitter_shards": 1}}, 2),
+               tmp=tmp)
+    return one, two
+
+
+def test_nerf_two_processes_match_one(nerf_runs):
+    one, two = nerf_runs
     assert json.loads((two / "config.json").read_text())["config"]["jitter_shards"] == 2  # set from the world size
     assert load_checkpoint(two / "checkpoint.pt")["step"] == 4
     diff = max_weight_diff(one, two)
     print(f"nerf 1 vs 2 processes: max abs weight difference {diff:.3g}")
-    assert diff < 1e-5
+    assert 0 < diff < 1e-5 or diff == 0.0
+
+
+def test_dfnet_two_processes_match_one(scene, nerf_runs, tmp_path):
+    # Adam turns the noise-level gradients of parameters whose true gradient is zero (the conv biases before
+    # BatchNorm) into +-lr steps, so the weights are compared under SGD, whose update is linear in the gradient.
+    spec = {"stage": "dfnet", "scene": str(scene), "nerf": str(nerf_runs[0]), "sgd": True,
+            "config": {"checkpoint_every_s": 1e9, "lr": 0.05, "batch_size": 4, "val_fraction": 0.25, "epochs": 3}}
+    # (batch 4: at batch 2 the roll is a swap and two mining scores tie exactly, so float noise picks the triplet)
+    one, two = tmp_path / "dfnet-one", tmp_path / "dfnet-two"
+    run_stages(({**spec, "out": str(one)}, 1), ({**spec, "out": str(two)}, 2), tmp=tmp_path)
+    h1, h2 = (json.loads((r / "history.json").read_text()) for r in (one, two))
+    assert len(h1) == len(h2) == 3 and "train_feature" in h1[0] and "val_loss" in h1[0]
+    for a, b in zip(h1, h2, strict=True):  # rank-mean losses equal the single-process batch losses
+        assert a["train_total"] == pytest.approx(b["train_total"], rel=1e-5)
+        assert a["val_loss"] == pytest.approx(b["val_loss"], rel=1e-5)
+    assert load_checkpoint(two / "checkpoint.pt")["loop"]["steps"] == 3
+    for name in ("model.pt", "checkpoint.pt"):  # checkpoint.pt holds the BatchNorm running statistics too
+        diff = max_weight_diff(one, two, name)
+        print(f"dfnet 1 vs 2 processes ({name}): max abs weight difference {diff:.3g}")
+        assert diff < 1e-5

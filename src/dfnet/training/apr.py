@@ -26,7 +26,6 @@ from dfnet.atomic import atomic_write_json
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
 from dfnet.data.normalization import Normalization
-from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 from dfnet.geometry import perturb_poses
 from dfnet.models.dfnet import build_dfnet, model_payload
@@ -34,6 +33,7 @@ from dfnet.training.apr_config import PRESETS, DfnetTrainConfig, preset
 from dfnet.training.apr_loop import LoopState, TrainData, train_step, validate
 from dfnet.training.apr_views import apply_split_rule, carve_validation, render_views
 from dfnet.training.checkpoint import load_checkpoint, save_checkpoint
+from dfnet.training.distributed import any_rank, barrier, init_distributed, sync_batchnorm
 from dfnet.training.runstate import Every, StopRequest, read_run_config, rng_state, set_rng_state, write_run_config
 
 log = logging.getLogger(__name__)
@@ -95,8 +95,9 @@ def _save(out: Path, model, opt, sched, st: LoopState, g: torch.Generator, d: Tr
     save_checkpoint(out / "checkpoint.pt", payload)
 
 
-def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, cfg) -> bool:
-    """Validation, LR schedule, selection and early stopping; True when training should stop."""
+def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, cfg, write: bool = True) -> bool:
+    """Validation, LR schedule, selection and early stopping; True when training should stop.
+    ``write``: save ``model.pt`` (rank 0 only under torchrun; every rank validates identically)."""
     rec = {"epoch": st.epoch, "steps": st.steps, "elapsed_s": round(st.elapsed_s, 2), **train_terms}
     if len(val[0]):
         v = validate(model, *val)
@@ -104,10 +105,11 @@ def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, c
         sched.step(v["val_loss"])
         if v["val_loss"] < st.best_val:
             st.best_val, st.best_epoch, st.since_best = v["val_loss"], st.epoch, 0
-            save_checkpoint(out / "model.pt", model_payload(model, epoch=st.epoch, val_loss=v["val_loss"]))
+            if write:
+                save_checkpoint(out / "model.pt", model_payload(model, epoch=st.epoch, val_loss=v["val_loss"]))
         else:
             st.since_best += 1
-    else:  # no validation frames: the last weights are the selected ones
+    elif write:  # no validation frames: the last weights are the selected ones
         save_checkpoint(out / "model.pt", model_payload(model, epoch=st.epoch))
     st.history.append(rec)
     return st.since_best >= cfg.early_stop_patience
@@ -121,11 +123,16 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     ``renderer`` overrides ``load_nerf(nerf_run)`` (tests); ``nerf_run`` may be None when neither render
     pairs nor RVS are used. ``resume`` continues ``out`` exactly (the saved options, with ``epochs`` and
     ``minutes`` taken from ``config``).
+
+    Under ``torchrun`` every rank draws the same global batch order and RVS poses, computes its shard of
+    each batch (``batch_size`` must divide evenly), mines triplets on the gathered global batch, averages
+    gradients and synchronises BatchNorm; rank 0 alone writes the run folder and shows the bar.
     """
     out = Path(out)
     cfg = _resolve_config(out, config, resume)
     cfg.validate()
-    device = pick_device(None if device is None else str(device))
+    ctx = init_distributed(None if device is None else str(device))
+    device, main = ctx.device, ctx.is_main
     renderer, norm = _renderer_and_normalization(nerf_run, renderer, device, cfg.render_pairs or cfg.rvs)
     scene = apply_split_rule(load_scene(data, normalization=norm), cfg.split_rule)
     frames = load_frames(scene, "train", cfg.input_hw)
@@ -133,14 +140,17 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     f = frames.to(device)
     d = TrainData(f.images[tr], f.world_from_cam[tr], f.intrinsics[tr], f.histograms[tr])
     val = (f.images[va], f.world_from_cam[va])
-    out.mkdir(parents=True, exist_ok=True)
-    write_run_config(out, "dfnet", cfg.to_dict(), data=str(data), nerf=None if nerf_run is None else str(nerf_run))
-    scene.normalization.save(out / "normalization.json")
-    atomic_write_json(out / "split.json", {"rule": cfg.split_rule, "train": [frames.names[i] for i in tr],
-                                           "val": [frames.names[i] for i in va]})
+    if min(cfg.batch_size, len(tr)) % ctx.world_size:
+        raise ConfigError(f"batch size {min(cfg.batch_size, len(tr))} does not split over {ctx.world_size} processes")
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        write_run_config(out, "dfnet", cfg.to_dict(), data=str(data), nerf=None if nerf_run is None else str(nerf_run))
+        scene.normalization.save(out / "normalization.json")
+        atomic_write_json(out / "split.json", {"rule": cfg.split_rule, "train": [frames.names[i] for i in tr],
+                                               "val": [frames.names[i] for i in va]})
 
     torch.manual_seed(cfg.seed)
-    model = build_dfnet(cfg.arch(), cfg.weights).to(device)
+    model = sync_batchnorm(build_dfnet(cfg.arch(), cfg.weights).to(device), ctx)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=cfg.plateau_factor, patience=cfg.plateau_patience)
     g = torch.Generator().manual_seed(cfg.seed)
@@ -161,7 +171,7 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     now = time.process_time if cfg.budget_clock == "process" else time.monotonic
     t0, base = now(), st.elapsed_s
     every = Every(cfg.checkpoint_every_s)
-    bar = tqdm(total=cfg.epochs, initial=st.epoch, unit="epoch", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=cfg.epochs, initial=st.epoch, unit="epoch", disable=not (progress and main), dynamic_ncols=True)
     reason = "epochs"
 
     def clock() -> float:
@@ -171,7 +181,11 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     with StopRequest() as stop:
         if cfg.render_pairs:
             r0 = now()
+            if not main:  # rank 0 renders and caches the pairs, the others read the cache
+                barrier(ctx)
             d.pairs = _pairs(out, renderer, d, [frames.names[i] for i in tr], cfg, bar)
+            if main:
+                barrier(ctx)
             st.render_s += now() - r0
         while st.epoch < cfg.epochs:
             if st.batch == 0:
@@ -187,16 +201,19 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
             out_of_time, first = False, st.batch
             for b in range(st.batch, n_batches):
                 idx = st.perm[b * bsz:(b + 1) * bsz].to(device)
-                for k, v in train_step(model, opt, d, idx, cfg).items():
+                for k, v in train_step(model, opt, d, idx, cfg, ctx).items():
                     sums[k] = sums.get(k, 0.0) + v
                 st.steps += 1
                 st.batch = b + 1
+                over = budget is not None and clock() >= budget
+                if ctx.enabled:  # every rank takes the same branch
+                    stop.requested, over = any_rank([stop.requested, over], ctx)
                 if stop.requested:
                     break
-                if budget is not None and clock() >= budget:
+                if over:
                     out_of_time = True
                     break
-                if every.due():
+                if every.due() and main:
                     _save(out, model, opt, sched, st, g, d, cfg)
             if stop.requested:
                 reason = "interrupted"
@@ -204,7 +221,7 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
             clock()
             n_done = max(1, st.batch - first)
             terms = {f"train_{k}": v / n_done for k, v in sums.items()}
-            stopping = _end_epoch(out, model, sched, st, val, terms, cfg)
+            stopping = _end_epoch(out, model, sched, st, val, terms, cfg, write=main)
             if st.batch >= n_batches:
                 st.epoch, st.batch = st.epoch + 1, 0
                 bar.update(1)
@@ -218,8 +235,12 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
                 reason = "time budget"
                 break
         clock()
-        _save(out, model, opt, sched, st, g, d, cfg)
+        if main:
+            _save(out, model, opt, sched, st, g, d, cfg)
     bar.close()
+    if not main:
+        barrier(ctx)
+        return out
     metrics = {"stop_reason": reason, "epochs": st.epoch, "steps": st.steps, "elapsed_s": st.elapsed_s,
                "render_s": st.render_s, "best_val_loss": st.best_val, "best_epoch": st.best_epoch,
                "n_train": int(len(tr)), "n_val": int(len(va)), "device": str(device)}
@@ -227,4 +248,5 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     atomic_write_json(out / "history.json", st.history)
     log.info("DFNet training stopped (%s) after %d epochs, %d steps, %.1f s (%.1f s rendering); best val %.5f",
              reason, st.epoch, st.steps, st.elapsed_s, st.render_s, st.best_val)
+    barrier(ctx)
     return out

@@ -12,6 +12,7 @@ from dfnet.errors import TrainingDiverged
 from dfnet.geometry import pose12_from_matrix, pose_errors
 from dfnet.models.dfnet import DFNet
 from dfnet.training.apr_config import DfnetTrainConfig
+from dfnet.training.distributed import DistContext, all_gather_cat, all_reduce_sum, average_gradients
 from dfnet.training.losses import feature_loss, pose_loss
 
 
@@ -61,9 +62,16 @@ class LoopState:
 
 
 def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: Tensor,
-               cfg: DfnetTrainConfig) -> dict[str, float]:
+               cfg: DfnetTrainConfig, ctx: DistContext | None = None) -> dict[str, float]:
     """One Adam step of eq. 5 on the frames ``idx``: pose loss of real (+ rendered) images, the feature
-    loss between real and rendered features, and the RVS pose loss. Returns the loss terms."""
+    loss between real and rendered features, and the RVS pose loss. Returns the loss terms.
+
+    Distributed (``ctx``): ``idx`` is the global batch (the same on every rank); each rank computes its
+    contiguous shard, the triplet loss runs on the real and rendered features gathered from every rank
+    (so the mined batch is the single-process one), gradients and the returned terms are rank means.
+    """
+    ctx = ctx or DistContext()
+    idx = idx[ctx.shard(len(idx))]
     model.train()
     real = data.images[idx]
     gt = pose12_from_matrix(data.poses[idx])
@@ -73,7 +81,8 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
         if cfg.triplet != "none":
             out = model(x, cfg.levels)
             b = len(idx)
-            fl = feature_loss([f[:b] for f in out.features], [f[b:] for f in out.features], cfg.triplet,
+            fl = feature_loss([all_gather_cat(f[:b], ctx) for f in out.features],
+                              [all_gather_cat(f[b:], ctx) for f in out.features], cfg.triplet,
                               distance=cfg.triplet_distance, margin=cfg.triplet_margin)
             terms["feature"] = fl.loss
             pred = out.pose
@@ -87,12 +96,16 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
         terms["rvs"] = pose_loss(model.predict_pose(data.rvs_images[idx]),
                                  pose12_from_matrix(data.rvs_poses[idx]), cfg.pose_loss)
     total = terms["pose"] + cfg.triplet_weight * terms.get("feature", 0.0) + cfg.rvs_weight * terms.get("rvs", 0.0)
-    if not torch.isfinite(total):
-        raise TrainingDiverged(f"DFNet loss became non-finite ({ {k: float(v) for k, v in terms.items()} })")
+    names = ["total", *terms]
+    values = all_reduce_sum(torch.stack([total.detach(), *(v.detach() for v in terms.values())]), ctx)
+    logged = {k: float(v) / ctx.world_size for k, v in zip(names, values, strict=True)}
+    if not all(math.isfinite(v) for v in logged.values()):
+        raise TrainingDiverged(f"DFNet loss became non-finite ({ {k: v for k, v in logged.items() if k != 'total'} })")
     opt.zero_grad(set_to_none=True)
     total.backward()
+    average_gradients(model.parameters(), ctx)
     opt.step()
-    return {"total": float(total.detach()), **{k: float(v.detach()) for k, v in terms.items()}}
+    return logged
 
 
 @torch.no_grad()

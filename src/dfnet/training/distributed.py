@@ -83,9 +83,13 @@ def all_gather_cat(x: Tensor, ctx: DistContext) -> Tensor:
     """Concatenate every rank's ``x`` along dim 0 (rank order), with gradients flowing back to each rank."""
     if not ctx.enabled:
         return x
+    import warnings
+
     from torch.distributed.nn.functional import all_gather
 
-    return torch.cat(all_gather(x), dim=0)
+    with warnings.catch_warnings():  # deprecated in favour of a functional-collectives API without gloo autograd
+        warnings.simplefilter("ignore", FutureWarning)
+        return torch.cat(all_gather(x), dim=0)
 
 
 def average_gradients(params: Iterable[nn.Parameter], ctx: DistContext) -> None:
@@ -120,6 +124,15 @@ def all_reduce_sum(x: Tensor, ctx: DistContext) -> Tensor:
     return y
 
 
+def any_rank(flags: list[bool], ctx: DistContext) -> list[bool]:
+    """Each flag true on any rank (e.g. stop requests, time budgets), so every rank takes the same branch."""
+    if not ctx.enabled:
+        return list(flags)
+    t = torch.tensor([float(f) for f in flags], device=ctx.device)
+    dist.all_reduce(t)
+    return [bool(v > 0) for v in t.tolist()]
+
+
 def all_reduce_mean(x: Tensor, ctx: DistContext) -> Tensor:
     """Mean of ``x`` over ranks (no gradient), e.g. for logging or validation metrics."""
     if not ctx.enabled:
@@ -139,18 +152,18 @@ class _SyncBatchNorm2d(nn.BatchNorm2d):
 
         c = x.shape[1]
         count = torch.tensor([x.numel() / c], dtype=x.dtype, device=x.device)
-        stats = torch.cat([x.sum((0, 2, 3)), (x * x).sum((0, 2, 3)), count])
-        stats = all_reduce(stats)
+        stats = all_reduce(torch.cat([x.sum((0, 2, 3)), count]))
         n = stats[-1]
         mean = stats[:c] / n
-        var = stats[c : 2 * c] / n - mean * mean
+        centred = x - mean[None, :, None, None]  # two passes: E[x^2] - E[x]^2 loses digits in float32
+        var = all_reduce((centred * centred).sum((0, 2, 3))) / n
         with torch.no_grad():
             if self.track_running_stats and self.running_mean is not None:
                 m = self.momentum if self.momentum is not None else 0.1
                 self.running_mean.mul_(1 - m).add_(m * mean.detach())
                 self.running_var.mul_(1 - m).add_(m * var.detach() * n / (n - 1))
                 self.num_batches_tracked += 1
-        y = (x - mean[None, :, None, None]) / torch.sqrt(var[None, :, None, None] + self.eps)
+        y = centred / torch.sqrt(var[None, :, None, None] + self.eps)
         if self.affine:
             y = y * self.weight[None, :, None, None] + self.bias[None, :, None, None]
         return y
