@@ -13,7 +13,7 @@ from dfnet.training.matching import (
     photometric_loss,
     render_for_matching,
 )
-from tests.training.dm_fakes import ConvFeatures
+from tests.training.dm_fakes import ConvFeatures, one_thread  # noqa: F401  (autouse fixture)
 
 
 def test_identical_inputs_give_zero_for_both_forms():
