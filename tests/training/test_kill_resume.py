@@ -27,7 +27,8 @@ sys.path.insert(0, str(HERE))
 from _stage_runner import nerf_config  # noqa: E402
 from test_ddp_stages import _env, max_weight_diff  # noqa: E402
 
-RUN_FILES = {"config.json", "normalization.json", "checkpoint.pt", "model.pt"}
+RUN_FILES = {"config.json", "normalization.json", "checkpoint.pt", "model.pt", "split.json", "pairs.pt",
+             "metrics.json", "history.json"}
 
 
 @pytest.fixture(scope="module")
@@ -46,10 +47,10 @@ def _check_run_folder(run: Path) -> int:
     """Every checkpoint present loads; anything else is a hidden temp file. Returns the checkpoint's step."""
     step = -1
     for f in run.iterdir():
-        if f.name in ("checkpoint.pt", "model.pt"):
+        if f.name in ("checkpoint.pt", "model.pt", "pairs.pt"):
             ck = load_checkpoint(f)
             if f.name == "checkpoint.pt":
-                step = int(ck["step"])
+                step = int(ck["step"] if "step" in ck else ck["loop"]["steps"])
         else:
             assert f.name in RUN_FILES or (f.name.startswith(".") and f.name.endswith(".tmp")), f.name
     return step
@@ -94,6 +95,27 @@ def test_nerf_sigkill_resume_matches_uninterrupted(scene, tmp_path):
     assert _check_run_folder(tmp_path / "killed") == 60
     assert load_checkpoint(tmp_path / "killed" / "model.pt")["step"] == 60
     assert max_weight_diff(tmp_path / "ref", tmp_path / "killed") == 0.0
+
+
+def test_dfnet_sigkill_resume_matches_uninterrupted(scene, tmp_path):
+    from dfnet.training.nerf import train_nerf
+
+    nerf = train_nerf(scene, tmp_path / "nerf", dataclasses.replace(nerf_config({}), steps=2), device="cpu",
+                      progress=False)
+    spec = {"stage": "dfnet", "scene": str(scene), "nerf": str(nerf),
+            "config": {"epochs": 6, "rvs_every": 3, "checkpoint_every_s": 0.0}}  # 3 batches an epoch: 18 steps
+    ref = _start({**spec, "out": str(tmp_path / "ref")}, tmp_path / "ref.json")
+    killed = _kill_and_resume({**spec, "out": str(tmp_path / "killed")}, tmp_path, random.Random(11), max_kills=2)
+    _, err = ref.communicate(timeout=120)
+    assert ref.returncode == 0, err[-3000:]
+    print(f"dfnet killed at checkpoint steps {killed}")
+    assert killed and all(0 < s < 18 for s in killed)
+    assert _check_run_folder(tmp_path / "killed") == 18
+    for name in ("model.pt", "checkpoint.pt"):
+        assert max_weight_diff(tmp_path / "ref", tmp_path / "killed", name) == 0.0, name
+    a, b = (load_checkpoint(tmp_path / r / "checkpoint.pt") for r in ("ref", "killed"))
+    assert a["optimizer"]["param_groups"][0]["lr"] == b["optimizer"]["param_groups"][0]["lr"]
+    assert torch.equal(a["generator"], b["generator"]) and a["loop"]["best_val"] == b["loop"]["best_val"]
 
 
 def test_nerf_non_finite_loss_stops_and_keeps_last_good_checkpoint(scene, tmp_path, monkeypatch):
