@@ -17,6 +17,7 @@ Only rank 0 logs, shows progress bars and writes checkpoints (:attr:`DistContext
 from __future__ import annotations
 
 import atexit
+import logging
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -64,6 +65,8 @@ def init_distributed(device: str | None = None) -> DistContext:
     if not dist.is_initialized():
         dist.init_process_group("nccl" if dev.type == "cuda" else "gloo")
         atexit.register(_destroy)
+    if rank != 0:  # rank-0-only logging for every stage: the other ranks report warnings and errors only
+        logging.getLogger("dfnet").setLevel(logging.WARNING)
     return DistContext(rank=rank, world_size=world, local_rank=local, device=dev)
 
 
