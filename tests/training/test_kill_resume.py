@@ -136,3 +136,31 @@ def test_nerf_non_finite_loss_stops_and_keeps_last_good_checkpoint(scene, tmp_pa
     ck = load_checkpoint(run / "checkpoint.pt")
     assert ck["step"] == 3 and load_checkpoint(run / "model.pt")["step"] == 3
     assert all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
+
+
+def test_dfnet_non_finite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
+    import dfnet.training.apr_loop as loop
+    from dfnet.training.apr import train_dfnet
+    from tests.training.apr_fakes import FloorRenderer, make_floor_scene
+    from tests.training.test_apr_train import TINY
+
+    scene = make_floor_scene(tmp_path / "floor", n_train=10, n_test=2)
+    real_pose_loss, calls = loop.pose_loss, {"n": 0}
+
+    def poisoned(*args, **kw):  # calls: 2 per step (pairs, RVS), 1 per validation: step 3's RVS term is NaN
+        calls["n"] += 1
+        loss = real_pose_loss(*args, **kw)
+        return loss * float("nan") if calls["n"] > 6 else loss
+
+    monkeypatch.setattr(loop, "pose_loss", poisoned)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with pytest.raises(TrainingDiverged, match="non-finite"):
+            train_dfnet(scene, None, tmp_path / "run", dataclasses.replace(TINY, epochs=3, checkpoint_every_s=0.0),
+                        renderer=FloorRenderer(), progress=False)
+    finally:
+        torch.set_num_threads(n)
+    ck = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert ck["loop"]["steps"] == 2 and load_checkpoint(tmp_path / "run" / "model.pt")["epoch"] == 0
+    assert all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
