@@ -32,7 +32,9 @@ class RefineConfig:
     lr_rot: float = 0.01
     """Adam learning rate of the rotation part of the twist (radians); NeFeS used 0.01."""
     lr_trans: float = 0.01
-    """Adam learning rate of the translation part (APR-frame metres); NeFeS used 0.1 (chosen here by measurement)."""
+    """Adam learning rate of the translation part (APR-frame metres). NeFeS used 0.1; on the synthetic room
+    (``bench/dm.py``) 0.1 moved the translation faster at N = 10 but drifted by N = 30, 0.003 barely moved,
+    0.01 gave the steadiest rotation gain, so 0.01 is the default."""
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     """What the loss compares (the same as DFNet_dm's fine-tuning)."""
     keep_best: bool = True
