@@ -49,6 +49,11 @@ def main(spec_path: str) -> None:
 
         train_dfnet(spec["scene"], spec["nerf"], spec["out"], dfnet_config(spec.get("config", {})),
                     resume=spec.get("resume", False), device="cpu", progress=False)
+    elif spec["stage"] == "finetune":
+        from dfnet.training.finetune import FinetuneConfig, finetune
+
+        finetune(spec["dfnet"], spec["nerf"], spec["scene"], spec["out"], FinetuneConfig(**spec.get("config", {})),
+                 resume=spec.get("resume", False), device="cpu")
     else:
         raise SystemExit(f"unknown stage {spec['stage']!r}")
     from dfnet.training.distributed import cleanup, init_distributed

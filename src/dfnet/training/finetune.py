@@ -35,10 +35,10 @@ from torch import Tensor, nn
 
 from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
-from dfnet.device import pick_device
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import matrix_from_pose12
 from dfnet.training.checkpoint import load_checkpoint, save_checkpoint
+from dfnet.training.distributed import DistContext, all_reduce_sum, any_rank, barrier, init_distributed
 from dfnet.training.matching import CosineForm, MatchingConfig, MatchingKind, matching_loss, render_for_matching
 from dfnet.training.refine import orthonormal_pose
 from dfnet.training.runstate import Every, StopRequest, read_run_config, write_run_config
@@ -142,14 +142,39 @@ def batch_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: Matc
     return matching_loss(extractor, images, rendered, mc)
 
 
+def _distributed_loss_and_grads(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
+                                 params: list[Tensor], ctx: DistContext) -> tuple[Tensor, list[Tensor | None]]:
+    """The global batch's mean loss and its gradients, this rank computing its (possibly uneven or empty)
+    part of ``idx``: per-rank sums over the global count, summed over ranks."""
+    part = torch.tensor_split(idx, ctx.world_size)[ctx.rank]
+    raw: list[Tensor | None] = [None] * len(params)
+    loss = torch.zeros((), device=idx.device)
+    if len(part):
+        loss = batch_loss(model, extractor, renderer, frames, part, mc).sum() / len(idx)
+        raw = list(torch.autograd.grad(loss, params, allow_unused=True))
+    used = torch.tensor([float(g is not None) for g in raw], device=idx.device)
+    grads = [torch.zeros_like(p) if g is None else g for p, g in zip(params, raw, strict=True)]
+    flat = all_reduce_sum(torch.cat([loss.detach().reshape(1), used, *(g.reshape(-1) for g in grads)]), ctx)
+    out, offset = [], 1 + len(params)
+    for i, p in enumerate(params):  # a parameter no rank used keeps None (Adam skips it, as in one process)
+        out.append(flat[offset:offset + p.numel()].view_as(p) if flat[1 + i] > 0 else None)
+        offset += p.numel()
+    return flat[0], out
+
+
 def finetune_step(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
-                  opt: torch.optim.Optimizer, params: list[Tensor]) -> float | None:
+                  opt: torch.optim.Optimizer, params: list[Tensor], ctx: DistContext | None = None) -> float | None:
     """One Adam step of F on the mean matching loss of frames ``idx``; None (no step) when non-finite.
 
     Gradients are taken for ``params`` only, so neither the renderer nor the extractor accumulates any.
+    Distributed (``ctx``): ``idx`` is the global batch; each rank renders its part and the gradient sums
+    are reduced, so every rank takes the same step (or skips it).
     """
-    loss = batch_loss(model, extractor, renderer, frames, idx, mc).mean()
-    grads = torch.autograd.grad(loss, params, allow_unused=True)
+    if ctx is not None and ctx.enabled:
+        loss, grads = _distributed_loss_and_grads(model, extractor, renderer, frames, idx, mc, params, ctx)
+    else:
+        loss = batch_loss(model, extractor, renderer, frames, idx, mc).mean()
+        grads = torch.autograd.grad(loss, params, allow_unused=True)
     if not torch.isfinite(loss) or any(g is not None and not torch.isfinite(g).all() for g in grads):
         return None
     for p, g in zip(params, grads, strict=True):
@@ -219,7 +244,8 @@ def finetune(
         raise ConfigError("batch_size must be >= 1 and holdout_every >= 2")
     if config.epochs is None and config.minutes is None:
         raise ConfigError("give a budget: epochs or minutes")
-    dev = pick_device(str(device) if device is not None else None)
+    ctx = init_distributed(str(device) if device is not None else None)
+    dev, main = ctx.device, ctx.is_main
     dfnet_cfg = read_run_config(dfnet_run)
     if dfnet_cfg.get("stage") not in ("dfnet", "finetune"):
         raise ConfigError(f"{dfnet_run}: expected a DFNet run, found a {dfnet_cfg.get('stage')!r} run")
@@ -261,12 +287,13 @@ def finetune(
         gen.set_state(ck["generator"])
         state.update({k: ck[k] for k in state if k in ck})
         log.info("%s: resuming at step %d (epoch %d)", out, state["step"], state["epoch"])
-    out.mkdir(parents=True, exist_ok=True)
     extra = {"data": dfnet_cfg.get("data"), "protocol": config.protocol, "dfnet_run": str(dfnet_run),
              "nerf_run": str(nerf_run), "nerf": str(nerf_run), "unlabeled": data.describe(), "dfnet": dfnet_cfg,
              "input_hw": list(train_f.hw)}
-    write_run_config(out, "finetune", asdict(config), **extra)
-    shutil.copyfile(dfnet_run / "normalization.json", out / "normalization.json")
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        write_run_config(out, "finetune", asdict(config), **extra)
+        shutil.copyfile(dfnet_run / "normalization.json", out / "normalization.json")
 
     def select(step: int) -> None:
         model.eval()
@@ -276,7 +303,8 @@ def finetune(
         state["history"].append({"step": step, "epoch": state["epoch"], "holdout_loss": val})
         if val < state["best"]:
             state.update(best=val, best_step=step, stale=0)
-            save_checkpoint(out / "model.pt", model_payload(model, stage="finetune", step=step,
+            if main:  # every rank scores the held-out frames identically; rank 0 writes
+                save_checkpoint(out / "model.pt", model_payload(model, stage="finetune", step=step,
                                                             holdout_loss=val, protocol=config.protocol))
         else:
             state["stale"] += 1
@@ -284,6 +312,8 @@ def finetune(
                  state["best_step"])
 
     def save_state() -> None:
+        if not main:
+            return
         save_checkpoint(out / "checkpoint.pt", {
             "model": model_payload(model)["model"], "optimizer": opt.state_dict(), "generator": gen.get_state(),
             "config": asdict(config), **{k: state[k] for k in state},
@@ -293,7 +323,7 @@ def finetune(
         select(0)
     n = len(train_f)
     ckpt_timer = Every(config.checkpoint_seconds)
-    bar = _progress_bar(progress, config, state)
+    bar = _progress_bar(progress and main, config, state)
     t_start, elapsed0 = time.monotonic(), state["elapsed"]
     with StopRequest() as stop:
         while not _budget_done(config, state["epoch"], state["elapsed"]) and not stop.requested:
@@ -309,8 +339,12 @@ def finetune(
                 state["order"] = torch.randperm(n, generator=gen).tolist()
             idx = torch.tensor(state["order"][state["pos"]:state["pos"] + config.batch_size], device=dev)
             state["pos"] += config.batch_size
-            loss = finetune_step(model, extractor, renderer, train_f, idx, mc, opt, params)
+            loss = finetune_step(model, extractor, renderer, train_f, idx, mc, opt, params, ctx)
             state["elapsed"] = elapsed0 + time.monotonic() - t_start
+            if ctx.enabled:  # one clock and one stop decision for every rank
+                state["elapsed"] = float(all_reduce_sum(torch.tensor([state["elapsed"]], device=dev), ctx)[0]) / (
+                    ctx.world_size)
+                stop.requested = any_rank([stop.requested], ctx)[0]
             if loss is None:
                 log.warning("step %d: non-finite loss or gradient, step skipped", state["step"])
                 state["skipped"] += 1
@@ -333,7 +367,9 @@ def finetune(
     if not state["history"] or state["history"][-1]["step"] != state["step"]:
         select(state["step"])
     save_state()
-    _write_metrics(out, config, state, data, stop_requested=stop.requested)
+    if main:
+        _write_metrics(out, config, state, data, stop_requested=stop.requested)
+    barrier(ctx)
     return out
 
 
