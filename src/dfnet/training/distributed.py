@@ -11,7 +11,16 @@ trajectory as a 1-process run at batch B up to floating-point noise:
   gives exactly the single-process gradient.
 - BatchNorm statistics are synchronised (:func:`sync_batchnorm`), on CPU too.
 
+- Models whose loss is not computed by ``forward`` (NeRF fields' ``render`` + ``loss``, DFNet's
+  ``predict_pose``) average gradients with :func:`average_gradients` after ``backward()`` instead of DDP.
+- Random per-sample noise (NeRF-H's sample jitter) is drawn per shard from (seed, step, shard), so the
+  1-process run with the same number of shards is the reference (``NerfTrainConfig.jitter_shards``).
+- Decisions that depend on a clock or a signal (time budgets, SIGTERM) are agreed on every step
+  (:func:`any_rank`, :func:`all_reduce_sum`), so no rank leaves the loop alone.
+
 Only rank 0 logs, shows progress bars and writes checkpoints (:attr:`DistContext.is_main`).
+Measured on CPU/gloo (``tests/training/test_ddp_stages.py``): max abs weight difference 2 vs 1 processes
+6e-8 (NeRF-H, 4 steps), 4e-7 (DFNet, 3 steps, SGD), 4e-9 (DFNet_dm, 4 steps, SGD).
 """
 
 from __future__ import annotations
