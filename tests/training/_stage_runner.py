@@ -1,7 +1,8 @@
 """Runs one training stage from a JSON spec; launched by the DDP and kill/resume tests (directly or by torchrun).
 
-Usage: ``python _stage_runner.py SPEC.json``. The spec names the stage (``nerf`` or ``dfnet``), the scene,
-the run folder, ``resume`` and config overrides; one thread and deterministic algorithms are forced.
+Usage: ``python _stage_runner.py SPEC.json``. The spec (or each of a list of specs, run in order) names
+the stage (``nerf``, ``dfnet`` or ``finetune``), the scene, the run folder, ``resume`` and config overrides;
+one thread and deterministic algorithms are forced.
 """
 
 import dataclasses
@@ -14,6 +15,7 @@ import torch
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 torch.set_num_threads(1)
 torch.use_deterministic_algorithms(True)
+ADAM = torch.optim.Adam
 
 
 def nerf_config(overrides: dict):
@@ -35,10 +37,18 @@ def dfnet_config(overrides: dict):
 
 
 def main(spec_path: str) -> None:
-    spec = json.loads(open(spec_path).read())
+    specs = json.loads(open(spec_path).read())
+    for spec in specs if isinstance(specs, list) else [specs]:  # a list: stages one after another
+        run(spec)
+    from dfnet.training.distributed import cleanup, init_distributed
+
+    cleanup(init_distributed("cpu"))
+
+
+def run(spec: dict) -> None:
     torch.set_num_threads(spec.get("threads", 1))  # 2: another summation order, for a float-noise baseline
-    if spec.get("sgd"):  # plain SGD instead of Adam: linear in the gradients, so float noise stays noise
-        torch.optim.Adam = lambda params, lr: torch.optim.SGD(params, lr=lr)
+    # "sgd": plain SGD instead of Adam (linear in the gradients, so float noise stays noise)
+    torch.optim.Adam = (lambda params, lr: torch.optim.SGD(params, lr=lr)) if spec.get("sgd") else ADAM
     if spec["stage"] == "nerf":
         from dfnet.training.nerf import train_nerf
 
@@ -56,9 +66,6 @@ def main(spec_path: str) -> None:
                  resume=spec.get("resume", False), device="cpu")
     else:
         raise SystemExit(f"unknown stage {spec['stage']!r}")
-    from dfnet.training.distributed import cleanup, init_distributed
-
-    cleanup(init_distributed("cpu"))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """2-process (torchrun, gloo, CPU) stage training equals 1-process training at the same global batch.
 
-Each pair of runs goes through ``_stage_runner.py`` subprocesses (one thread, deterministic algorithms);
-the 1-process and the torchrun run start together to save wall time.
+One ``_stage_runner.py`` process and one ``torchrun --nproc_per_node=2`` run the chain NeRF-H -> DFNet ->
+DFNet_dm at the same time (one thread each, deterministic algorithms); each test compares one stage.
 """
 
 import json
@@ -20,28 +20,22 @@ RUNNER = HERE / "_stage_runner.py"
 TORCHRUN = Path(sys.executable).parent / "torchrun"
 
 
-@pytest.fixture(scope="module")
-def scene(tmp_path_factory):
-    return make_scene(tmp_path_factory.mktemp("ddpscene") / "room", height=24, width=32, n_train=8, n_test=4,
-                      n_unlabeled=4, device="cpu")
-
-
 def _env():
     src = str(HERE.parents[1] / "src")
     return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([src, str(HERE)])}
 
 
-def run_stages(*runs: tuple[dict, int], tmp: Path) -> None:
-    """Run each (spec, number of processes) at the same time and wait for all."""
+def run_stages(*runs: tuple[list[dict], int], tmp: Path) -> None:
+    """Run each (chain of specs, number of processes) at the same time and wait for all."""
     procs = []
-    for spec, nproc in runs:
-        path = tmp / f"spec-{Path(spec['out']).name}.json"
-        path.write_text(json.dumps(spec))
+    for i, (specs, nproc) in enumerate(runs):
+        path = tmp / f"chain-{i}.json"
+        path.write_text(json.dumps(specs))
         cmd = [sys.executable, str(RUNNER), str(path)] if nproc == 1 else [
             str(TORCHRUN), "--standalone", f"--nproc_per_node={nproc}", str(RUNNER), str(path)]
         procs.append(subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
     for p in procs:
-        _, err = p.communicate(timeout=180)
+        _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err[-3000:]
 
 
@@ -52,41 +46,46 @@ def max_weight_diff(a: Path, b: Path, name: str = "model.pt") -> float:
     return max(float((wa[k].double() - wb[k].double()).abs().max()) for k in wa if wa[k].is_floating_point())
 
 
+def _chain(scene: Path, root: Path, two: bool) -> list[dict]:
+    nerf, dfnet = root / "nerf", root / "dfnet"
+    return [
+        # NeRF-H: 4 steps; the 2-process run sets jitter_shards from its world size (1 -> 2)
+        {"stage": "nerf", "scene": str(scene), "out": str(nerf),
+         "config": {"steps": 4, "jitter_shards": 1 if two else 2, "checkpoint_seconds": 1e9}},
+        # DFNet: Adam turns the noise-level gradients of parameters whose true gradient is zero (the conv biases
+        # before BatchNorm, the BatchNorm biases under the triplet distance) into +-lr steps, so the weights are
+        # compared under SGD, whose update is linear in the gradient. Batch 4: at batch 2 the roll is a swap and
+        # two mining scores tie exactly, so float noise would pick the triplet.
+        {"stage": "dfnet", "scene": str(scene), "nerf": str(nerf), "out": str(dfnet), "sgd": True,
+         "config": {"checkpoint_every_s": 1e9, "lr": 0.05, "batch_size": 4, "val_fraction": 0.25, "epochs": 3}},
+        # DFNet_dm: 4 unlabeled frames, 1 held out, 3 trained at batch 2, so each epoch ends with a 1-image
+        # batch that one rank computes alone (per-rank loss sums over the global count, summed over ranks)
+        {"stage": "finetune", "scene": f"{scene}:unlabeled", "nerf": str(nerf), "dfnet": str(dfnet),
+         "out": str(root / "dm"), "sgd": True,
+         "config": {"batch_size": 2, "epochs": 2, "lr": 1e-2, "checkpoint_seconds": 1e9}},
+    ]
+
+
 @pytest.fixture(scope="module")
-def nerf_runs(scene, tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("ddpnerf")
-    cfg = {"steps": 4, "jitter_shards": 2, "checkpoint_seconds": 1e9}
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ddp")
+    scene = make_scene(tmp / "room", height=24, width=32, n_train=8, n_test=4, n_unlabeled=4, device="cpu")
     one, two = tmp / "one", tmp / "two"
-    run_stages(({"stage": "nerf", "scene": str(scene), "out": str(one), "config": cfg}, 1),
-               ({"stage": "nerf", "scene": str(scene), "out": str(two), "config": {**cfg, "jitter_shards": 1}}, 2),
-               tmp=tmp)
+    run_stages((_chain(scene, one, False), 1), (_chain(scene, two, True), 2), tmp=tmp)
     return one, two
 
 
-def test_nerf_two_processes_match_one(nerf_runs):
-    one, two = nerf_runs
+def test_nerf_two_processes_match_one(runs):
+    one, two = (r / "nerf" for r in runs)
     assert json.loads((two / "config.json").read_text())["config"]["jitter_shards"] == 2  # set from the world size
     assert load_checkpoint(two / "checkpoint.pt")["step"] == 4
     diff = max_weight_diff(one, two)
     print(f"nerf 1 vs 2 processes: max abs weight difference {diff:.3g}")
-    assert 0 < diff < 1e-5 or diff == 0.0
+    assert diff < 1e-5
 
 
-@pytest.fixture(scope="module")
-def dfnet_runs(scene, nerf_runs, tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("ddpdfnet")
-    # Adam turns the noise-level gradients of parameters whose true gradient is zero (the conv biases before
-    # BatchNorm) into +-lr steps, so the weights are compared under SGD, whose update is linear in the gradient.
-    spec = {"stage": "dfnet", "scene": str(scene), "nerf": str(nerf_runs[0]), "sgd": True,
-            "config": {"checkpoint_every_s": 1e9, "lr": 0.05, "batch_size": 4, "val_fraction": 0.25, "epochs": 3}}
-    # (batch 4: at batch 2 the roll is a swap and two mining scores tie exactly, so float noise picks the triplet)
-    one, two = tmp / "dfnet-one", tmp / "dfnet-two"
-    run_stages(({**spec, "out": str(one)}, 1), ({**spec, "out": str(two)}, 2), tmp=tmp)
-    return one, two
-
-
-def test_dfnet_two_processes_match_one(dfnet_runs):
-    one, two = dfnet_runs
+def test_dfnet_two_processes_match_one(runs):
+    one, two = (r / "dfnet" for r in runs)
     h1, h2 = (json.loads((r / "history.json").read_text()) for r in (one, two))
     assert len(h1) == len(h2) == 3 and "train_feature" in h1[0] and "val_loss" in h1[0]
     for a, b in zip(h1, h2, strict=True):  # rank-mean losses equal the single-process batch losses
@@ -99,18 +98,19 @@ def test_dfnet_two_processes_match_one(dfnet_runs):
         assert diff < 1e-5
 
 
-def test_finetune_two_processes_match_one(scene, nerf_runs, dfnet_runs, tmp_path):
-    # 4 unlabeled frames: 1 held out, 3 trained at batch 2, so each epoch ends with a 1-image batch that one
-    # rank computes alone (uneven parts: per-rank loss sums over the global count, summed over ranks)
-    spec = {"stage": "finetune", "scene": f"{scene}:unlabeled", "nerf": str(nerf_runs[0]), "dfnet": str(dfnet_runs[0]),
-            "sgd": True, "config": {"batch_size": 2, "epochs": 2, "lr": 1e-2, "checkpoint_seconds": 1e9}}
-    one, two = tmp_path / "dm-one", tmp_path / "dm-two"
-    run_stages(({**spec, "out": str(one)}, 1), ({**spec, "out": str(two)}, 2), tmp=tmp_path)
+def test_finetune_two_processes_match_one(runs):
+    """Each chain fine-tunes its own DFNet run (those differ by float noise), so the fine-tuning *updates*
+    (weights after minus before) are compared, against how far fine-tuning moved the weights."""
+    one, two = (r / "dm" for r in runs)
     m1, m2 = (json.loads((r / "metrics.json").read_text()) for r in (one, two))
     assert m1["steps"] == m2["steps"] == 4
     for a, b in zip(m1["history"], m2["history"], strict=True):
-        assert a["step"] == b["step"] and a["holdout_loss"] == pytest.approx(b["holdout_loss"], rel=1e-5)
-    diff = max_weight_diff(one, two, "checkpoint.pt")
-    moved = max_weight_diff(dfnet_runs[0] / "model.pt", one / "checkpoint.pt", name="")
-    print(f"finetune 1 vs 2 processes: max abs weight difference {diff:.3g} (training moved them {moved:.3g})")
-    assert diff < 1e-3 * moved
+        assert a["step"] == b["step"] and a["holdout_loss"] == pytest.approx(b["holdout_loss"], rel=1e-4)
+    before = [load_checkpoint(r / "dfnet" / "model.pt")["model"] for r in runs]
+    after = [load_checkpoint(r / "dm" / "checkpoint.pt")["model"] for r in runs]
+    keys = [k for k in after[0] if after[0][k].is_floating_point()]
+    update = [{k: (a[k] - b[k]).double() for k in keys} for a, b in zip(after, before, strict=True)]
+    moved = max(float(update[0][k].abs().max()) for k in keys)
+    diff = max(float((update[0][k] - update[1][k]).abs().max()) for k in keys)
+    print(f"finetune 1 vs 2 processes: max abs update difference {diff:.3g} (fine-tuning moved weights {moved:.3g})")
+    assert moved > 1e-5 and diff < 1e-3 * moved
