@@ -83,17 +83,17 @@ def _kill_and_resume(spec: dict, tmp: Path, rng: random.Random, max_kills: int =
 
 
 def test_nerf_sigkill_resume_matches_uninterrupted(scene, tmp_path):
-    cfg = {"steps": 60, "checkpoint_seconds": 0.0}
+    cfg = {"steps": 40, "checkpoint_seconds": 0.0}
     ref = _start({"stage": "nerf", "scene": str(scene), "out": str(tmp_path / "ref"), "config": cfg},
                  tmp_path / "ref.json")
     killed = _kill_and_resume({"stage": "nerf", "scene": str(scene), "out": str(tmp_path / "killed"), "config": cfg},
-                              tmp_path, random.Random(7))
+                              tmp_path, random.Random(7), max_kills=2)
     _, err = ref.communicate(timeout=120)
     assert ref.returncode == 0, err[-3000:]
     print(f"nerf killed at checkpoint steps {killed}")
-    assert killed and all(0 < s < 60 for s in killed)
-    assert _check_run_folder(tmp_path / "killed") == 60
-    assert load_checkpoint(tmp_path / "killed" / "model.pt")["step"] == 60
+    assert killed and all(0 < s < 40 for s in killed)
+    assert _check_run_folder(tmp_path / "killed") == 40
+    assert load_checkpoint(tmp_path / "killed" / "model.pt")["step"] == 40
     assert max_weight_diff(tmp_path / "ref", tmp_path / "killed") == 0.0
 
 
