@@ -1,6 +1,7 @@
 """``dfnet demo``: the whole DFNet pipeline on the embedded synthetic scene, stage by stage, resumable.
 
-Stages: generate the scene; train NeRF-H; train the PoseNet-style baseline and DFNet for the same
+Stages: generate the scene; train NeRF-H (and a short frame-code NeRF-W, for the report's render
+comparison); train the PoseNet-style baseline and DFNet for the same
 wall-clock budget; fine-tune DFNet_dm on the scene's unlabeled sequence (the ``clean`` protocol);
 evaluate every model on the test sequence, DFNet and DFNet_dm also with test-time refinement; write the
 report. The baseline is not refined: its feature heads are never trained (no feature loss), so matching
@@ -31,6 +32,8 @@ class DemoConfig:
     n_unlabeled: int = 100
     nerf_minutes: float = 2.5
     """NeRF-H training budget."""
+    nerfw_minutes: float = 0.5
+    """Budget of the frame-code NeRF-W shown beside NeRF-H in the report (0: skip it)."""
     apr_minutes: float = 1.5
     """Budget of the baseline and of DFNet each (the same, for a fair comparison)."""
     finetune_minutes: float = 1.5
@@ -44,7 +47,7 @@ class DemoConfig:
 DEMO_PRESETS: dict[str, DemoConfig] = {
     "full": DemoConfig(),
     "quick": DemoConfig(height=48, width=64, n_train=40, n_test=16, n_unlabeled=16, nerf_minutes=0.3,
-                        apr_minutes=0.15, finetune_minutes=0.1, refine_steps=2, report_renders=True),
+                        nerfw_minutes=0.1, apr_minutes=0.15, finetune_minutes=0.1, refine_steps=2, report_renders=True),
 }
 """'full' (about 10 minutes of pipeline on 2 CPU cores) and 'quick' (the test suite's run, under 2 minutes)."""
 
@@ -64,7 +67,8 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     from dfnet.training.nerf import train_nerf
     from dfnet.training.nerf_config import preset as nerf_preset
 
-    scene, nerf, base, dfn, dm = (out / n for n in ("scene", "nerf", "baseline", "dfnet", "dfnet_dm"))
+    scene, nerf, nerfw, base, dfn, dm = (out / n for n in ("scene", "nerf", "nerf_w", "baseline", "dfnet",
+                                                           "dfnet_dm"))
     apr = apr_preset("synthetic", minutes=cfg.apr_minutes)
     baseline_cfg = dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False)
     ft_cfg = dataclasses.replace(FT_PRESETS["cpu"], minutes=cfg.finetune_minutes)
@@ -82,6 +86,11 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         train_nerf(scene, nerf, nerf_preset("synthetic", minutes=cfg.nerf_minutes), resume=resumable(nerf, resume),
                    device=device, progress=progress)
         return {"path": str(nerf)}
+
+    def nerfw_stage(resume: bool) -> dict:
+        cfg_w = nerf_preset("synthetic", minutes=cfg.nerfw_minutes, appearance="frame")
+        train_nerf(scene, nerfw, cfg_w, resume=resumable(nerfw, resume), device=device, progress=progress)
+        return {"path": str(nerfw)}
 
     def apr_stage(run_dir: Path, config, nerf_run) -> Callable[[bool], dict]:
         def go(resume: bool) -> dict:
@@ -105,14 +114,17 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         return res
 
     def report(resume: bool) -> dict:
-        path = write_report([base, dfn, dm, nerf], out / "report", renders=cfg.report_renders,
+        runs = [base, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_minutes > 0 else [])
+        path = write_report(runs, out / "report", renders=cfg.report_renders,
                             title="dfnet demo: the synthetic room")
         return {"path": str(path), "html": str(Path(path).with_suffix(".html"))}
 
     scale = (cfg.height * cfg.width) / (120 * 160)
-    return [
+    stages = [
         Stage("scene", "generate the synthetic scene", 10 * scale + 2, make),
         Stage("nerf", "train NeRF-H", cfg.nerf_minutes * 60 + 5, nerf_stage),
+        Stage("nerf_w", "train a frame-code NeRF-W (for the render comparison)", cfg.nerfw_minutes * 60 + 5,
+              nerfw_stage),
         Stage("baseline", "train the PoseNet-style baseline", cfg.apr_minutes * 60 + 5,
               apr_stage(base, baseline_cfg, None)),
         Stage("dfnet", "train DFNet (render pairs, triplet mining, RVS)", cfg.apr_minutes * 60 + 10,
@@ -122,6 +134,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
               evaluate),
         Stage("report", "write the report", 30, report),
     ]
+    return [s for s in stages if s.name != "nerf_w" or cfg.nerfw_minutes > 0]
 
 
 @dataclass(frozen=True)
