@@ -229,7 +229,7 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
             elapsed += dt
             mse = float(terms["mse"].detach())
             mse_avg = mse if mse_avg is None else 0.95 * mse_avg + 0.05 * mse
-            bar.update(dt if by_time else 1)
+            bar.update(int(elapsed) - bar.n if by_time else 1)
             if step % 10 == 0:
                 bar.set_postfix(step=step, psnr=f"{-10 * math.log10(max(mse_avg, 1e-10)):.2f}")
             if timer.due() and ctx.is_main:
