@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from bench._report import ROOT, machine, write_section
+from dfnet.checkpoint import load_checkpoint
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
 from dfnet.data.normalization import Normalization
@@ -28,7 +29,6 @@ from dfnet.evaluation.apr import evaluate_run
 from dfnet.models.dfnet import load_dfnet
 from dfnet.training.apr import train_dfnet
 from dfnet.training.apr_config import preset
-from dfnet.training.checkpoint import load_checkpoint
 from dfnet.training.losses import map_distance, roll_batch
 
 VARIANTS: dict[str, dict] = {

@@ -4,12 +4,12 @@ import json
 
 import torch
 
+from dfnet.checkpoint import save_checkpoint
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.report import write_report
 from dfnet.evaluation.report_renders import RenderFigureConfig
 from dfnet.models.dfnet import DFNetArch, build_dfnet, model_payload
 from dfnet.models.nerfh import build_field, load_nerf
-from dfnet.training.checkpoint import save_checkpoint
 from tests.training.apr_fakes import HW, make_floor_scene
 
 

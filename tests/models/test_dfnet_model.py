@@ -6,11 +6,11 @@ import pytest
 import torch
 from torchvision.models import efficientnet_b0
 
+from dfnet.checkpoint import save_checkpoint
 from dfnet.errors import CheckpointError, ConfigError
 from dfnet.models.dfnet import DFNet, DFNetArch, DFNetOutput, build_dfnet, load_dfnet, model_payload
 from dfnet.models.dfnet.backbones import VGG16_TAPS, imagenet_normalize
 from dfnet.models.dfnet.weights import imagenet_cache_path, initialize_weights
-from dfnet.training.checkpoint import save_checkpoint
 
 SMALL = DFNetArch("vgg16", width_mult=0.125, adapt_channels=8, feature_channels=16)
 

@@ -8,11 +8,11 @@ import pytest
 import torch
 
 import dfnet.training.apr as apr_mod
+from dfnet.checkpoint import load_checkpoint
 from dfnet.errors import ConfigError
 from dfnet.evaluation.apr import evaluate_run, predict_split
 from dfnet.models.dfnet import load_dfnet
 from dfnet.training.apr import DfnetTrainConfig, train_dfnet
-from dfnet.training.checkpoint import load_checkpoint
 from tests.training.apr_fakes import HW, FloorRenderer, make_floor_scene
 
 TINY = DfnetTrainConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=HW,

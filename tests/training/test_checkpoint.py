@@ -4,8 +4,8 @@ import pickle
 import pytest
 import torch
 
+from dfnet.checkpoint import atomic_write_bytes, load_checkpoint, save_checkpoint
 from dfnet.errors import CheckpointError
-from dfnet.training.checkpoint import atomic_write_bytes, load_checkpoint, save_checkpoint
 
 
 class _Exploit:

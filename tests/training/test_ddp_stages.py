@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from dfnet.checkpoint import load_checkpoint
 from dfnet.data.synthetic import make_scene
-from dfnet.training.checkpoint import load_checkpoint
 
 HERE = Path(__file__).parent
 RUNNER = HERE / "_stage_runner.py"

@@ -10,11 +10,11 @@ import torch
 from PIL import Image
 
 import dfnet.models.nerfh as nerfh
+from dfnet.checkpoint import save_checkpoint
 from dfnet.cli.main import main
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError
 from dfnet.models.dfnet import load_dfnet, model_payload
-from dfnet.training.checkpoint import save_checkpoint
 from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
 from dfnet.training.runstate import read_run_config, write_run_config
 from tests.training.dm_fakes import PlaneRenderer, look_down, one_thread  # noqa: F401

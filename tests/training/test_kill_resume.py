@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 import torch
 
+from dfnet.checkpoint import load_checkpoint
 from dfnet.data.synthetic import make_scene
 from dfnet.errors import TrainingDiverged
-from dfnet.training.checkpoint import load_checkpoint
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
@@ -71,7 +71,7 @@ def _kill_and_resume(spec: dict, tmp: Path, rng: random.Random, max_kills: int =
             if ck.exists() and ck.stat().st_mtime_ns != before:
                 break
             time.sleep(0.02)
-        time.sleep(rng.uniform(0.0, 0.8))
+        time.sleep(rng.uniform(0.0, 0.2))  # short: on a quiet machine a whole run takes about a second
         if proc.poll() is not None:  # finished before the kill
             break
         proc.send_signal(signal.SIGKILL)
@@ -91,7 +91,8 @@ def test_nerf_sigkill_resume_matches_uninterrupted(scene, tmp_path):
     _, err = ref.communicate(timeout=120)
     assert ref.returncode == 0, err[-3000:]
     print(f"nerf killed at checkpoint steps {killed}")
-    assert killed and all(0 < s < 40 for s in killed)
+    # a kill can land after the last checkpoint (before exit); at least one must land mid-run
+    assert killed and all(0 < s <= 40 for s in killed) and any(s < 40 for s in killed)
     assert _check_run_folder(tmp_path / "killed") == 40
     assert load_checkpoint(tmp_path / "killed" / "model.pt")["step"] == 40
     assert max_weight_diff(tmp_path / "ref", tmp_path / "killed") == 0.0
@@ -109,7 +110,7 @@ def test_dfnet_sigkill_resume_matches_uninterrupted(scene, tmp_path):
     _, err = ref.communicate(timeout=120)
     assert ref.returncode == 0, err[-3000:]
     print(f"dfnet killed at checkpoint steps {killed}")
-    assert killed and all(0 < s < 18 for s in killed)
+    assert killed and all(0 < s <= 18 for s in killed) and any(s < 18 for s in killed)
     assert _check_run_folder(tmp_path / "killed") == 18
     for name in ("model.pt", "checkpoint.pt"):
         assert max_weight_diff(tmp_path / "ref", tmp_path / "killed", name) == 0.0, name

@@ -6,11 +6,11 @@ import json
 import pytest
 import torch
 
+from dfnet.checkpoint import load_checkpoint
 from dfnet.cli.main import main
 from dfnet.data.synthetic import make_scene
 from dfnet.evaluation.nerf import evaluate_nerf, ssim
 from dfnet.models.nerfh import load_nerf
-from dfnet.training.checkpoint import load_checkpoint
 from dfnet.training.nerf import preset, train_nerf
 
 

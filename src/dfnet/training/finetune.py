@@ -33,11 +33,11 @@ from typing import Literal
 import torch
 from torch import Tensor, nn
 
+from dfnet.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import matrix_from_pose12
-from dfnet.training.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.training.distributed import DistContext, all_reduce_sum, any_rank, barrier, init_distributed
 from dfnet.training.matching import CosineForm, MatchingConfig, MatchingKind, matching_loss, render_for_matching
 from dfnet.training.refine import orthonormal_pose

@@ -25,12 +25,12 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from dfnet.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import camera_rays, pixel_grid
 from dfnet.models.nerfh.renderer import build_field
-from dfnet.training.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.training.distributed import DistContext, all_reduce_sum, average_gradients, barrier, init_distributed
 from dfnet.training.nerf_bounds import scene_box
 from dfnet.training.nerf_config import PRESETS, NerfTrainConfig, preset

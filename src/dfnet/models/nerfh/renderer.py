@@ -15,6 +15,7 @@ from typing import Any, Literal
 import torch
 from torch import Tensor
 
+from dfnet.checkpoint import load_checkpoint
 from dfnet.data.normalization import Normalization
 from dfnet.errors import CheckpointError
 from dfnet.geometry import camera_rays, pixel_grid
@@ -23,7 +24,6 @@ from dfnet.models.nerfh.field import RadianceField
 from dfnet.models.nerfh.grid import GridField, GridFieldConfig
 from dfnet.models.nerfh.mlp import MlpField
 from dfnet.rendering import RenderOutput
-from dfnet.training.checkpoint import load_checkpoint
 
 FieldKind = Literal["grid", "mlp"]
 
