@@ -1,0 +1,35 @@
+"""Run (or resume) the full demo and record its results table in docs/benchmarks.md (section 'demo').
+
+    python -m bench.demo [--out demo-out]
+
+A finished demo folder is only read again (every stage is recorded as done in its state.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+from bench._report import machine, write_section
+from dfnet.pipeline.demo import DEMO_PRESETS, run_demo, summary_table
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="demo-out")
+    a = p.parse_args(argv)
+    res = run_demo(a.out, DEMO_PRESETS["full"], progress=False)
+    state = json.loads((res.out / "state.json").read_text())
+    times = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in state.items())
+    total = sum(v["seconds"] for v in state.values())
+    md = (f"## Full demo (`make demo`, i.e. `dfnet demo`)\nMachine: {machine()} "
+          f"(OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}). Pipeline time {total:.0f} s "
+          f"({times}).\n\nTest sequence of the synthetic room (100 frames):\n\n"
+          f"```\n{summary_table(res.results)}\n```\n")
+    write_section("demo", md, {"results": res.results, "stage_seconds": {k: v["seconds"] for k, v in state.items()}})
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
