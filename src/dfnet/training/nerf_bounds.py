@@ -17,6 +17,7 @@ from torch import Tensor
 
 from dfnet.data.frames import Frames
 from dfnet.data.scene import Scene
+from dfnet.errors import DataError
 from dfnet.geometry import camera_rays
 
 log = logging.getLogger(__name__)
@@ -43,8 +44,7 @@ def frustum_box(frames: Frames, normalization) -> Tensor:
 def depth_points(scene: Scene, indices: np.ndarray, max_frames: int = 16) -> np.ndarray | None:
     """Raw-frame 3-D points back-projected from the depth maps of up to ``max_frames`` frames (about 30 x 40
     pixels of each), or None."""
-    from PIL import Image
-
+    from dfnet.data.formats.sevenscenes import read_depth_m, spread_picks
     from dfnet.data.loading import FORMATS
 
     if scene.format not in FORMATS:
@@ -56,16 +56,14 @@ def depth_points(scene: Scene, indices: np.ndarray, max_frames: int = 16) -> np.
     depth_path = getattr(mod, "depth_path", None)
     if depth_path is None:
         return None
-    picks = np.asarray(indices)[np.linspace(0, len(indices) - 1, min(max_frames, len(indices))).astype(int)]
     out = []
-    for i in dict.fromkeys(int(x) for x in picks):
+    for i in spread_picks(indices, max_frames):
         path = depth_path(scene, i)
         if not path.exists():
             continue
         try:
-            with Image.open(path) as im:
-                full = np.asarray(im).astype(np.float64) / 1000.0
-        except (OSError, ValueError, SyntaxError):
+            full = read_depth_m(path)
+        except DataError:
             continue
         stride = max(1, min(full.shape) // 30)
         d = full[::stride, ::stride]

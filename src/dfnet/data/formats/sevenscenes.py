@@ -161,23 +161,33 @@ def depth_path(scene: Scene, i: int) -> Path:
     return scene.root / re.sub(r"\.color\.\w+$", ".depth.png", name)
 
 
-def depth_samples(scene: Scene, indices: np.ndarray, max_frames: int = 8) -> np.ndarray | None:
-    """Valid depths in metres (1-D) from up to ``max_frames`` of the given frames' depth PNGs, or None."""
+def spread_picks(indices: np.ndarray, max_frames: int) -> list[int]:
+    """Up to ``max_frames`` of ``indices``, evenly spread, without repeats."""
+    picks = np.asarray(indices)[np.linspace(0, len(indices) - 1, min(max_frames, len(indices))).astype(int)]
+    return list(dict.fromkeys(int(x) for x in picks))
+
+
+def read_depth_m(path: Path) -> np.ndarray:
+    """A 7-Scenes depth PNG (uint16 millimetres) in metres, shape (H, W); 0 where invalid."""
     from PIL import Image
 
-    picks = np.asarray(indices)[np.linspace(0, len(indices) - 1, min(max_frames, len(indices))).astype(int)]
+    try:
+        with Image.open(path) as im:
+            d = np.asarray(im).astype(np.float64)
+    except (OSError, ValueError, SyntaxError) as e:
+        raise DataError(path, f"cannot decode depth image (expected uint16 millimetres): {e}") from None
+    return np.where(d < 65535, d, 0.0) / 1000.0
+
+
+def depth_samples(scene: Scene, indices: np.ndarray, max_frames: int = 8) -> np.ndarray | None:
+    """Valid depths in metres (1-D) from up to ``max_frames`` of the given frames' depth PNGs, or None."""
     values = []
-    for i in dict.fromkeys(int(x) for x in picks):
+    for i in spread_picks(indices, max_frames):
         path = depth_path(scene, i)
-        if not path.exists():
-            continue
-        try:
-            with Image.open(path) as im:
-                d = np.asarray(im).astype(np.float64)
-        except (OSError, ValueError, SyntaxError) as e:
-            raise DataError(path, f"cannot decode depth image (expected uint16 millimetres): {e}") from None
-        d = d[(d > 0) & (d < 65535)] / 1000.0
-        values.append(d[:: max(1, d.size // 20000)])
+        if path.exists():
+            d = read_depth_m(path)
+            d = d[d > 0]
+            values.append(d[:: max(1, d.size // 20000)])
     if not values:
         return None
     out = np.concatenate(values)
