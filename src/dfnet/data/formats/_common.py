@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dfnet.data.normalization import Normalization
+from dfnet.data.scene import Scene
 from dfnet.errors import DataError
 
 ROTATION_TOL = 1e-2
@@ -120,3 +122,18 @@ def world_from_cam_from_w2c(rotation_cw: np.ndarray, t_cw: np.ndarray) -> np.nda
     """World-to-camera ``[R|t]`` -> camera-to-world (3, 4): ``[R^T | -R^T t]``."""
     r_wc = rotation_cw.T
     return np.concatenate([r_wc, (-r_wc @ t_cw)[:, None]], axis=1)
+
+
+def scene_from_lists(root: Path, fmt: str, names, poses, intrinsics, image_hw, splits, **extra) -> Scene:
+    """A :class:`Scene` from per-frame lists (raw-frame 3x4 poses, (fx, fy, cx, cy), (H, W)), not yet normalised."""
+    return Scene(
+        root=root,
+        format=fmt,
+        names=tuple(names),
+        world_from_cam=np.asarray(poses, dtype=np.float64).reshape(-1, 3, 4),
+        intrinsics=np.asarray(intrinsics, dtype=np.float64).reshape(-1, 4),
+        image_hw=np.asarray(image_hw, dtype=np.int64).reshape(-1, 2),
+        splits=splits,
+        normalization=Normalization.identity(),
+        **extra,
+    )

@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dfnet.data.formats._common import pose_from_4x4, read_number_grid
+from dfnet.data.formats._common import pose_from_4x4, read_number_grid, scene_from_lists
 from dfnet.data.images import image_size
-from dfnet.data.normalization import Normalization
 from dfnet.data.scene import Scene
 from dfnet.errors import DataError
 
@@ -80,14 +79,7 @@ def parse(root: Path, *, intrinsics=None, trainskip: int = 1, testskip: int = 1,
             else:
                 f = DEFAULT_FOCAL_AT_480 * hw[0] / 480.0
                 ks.append((f, f, hw[1] / 2, hw[0] / 2))
-    return Scene(
-        root=root,
-        format=NAME,
-        names=tuple(names),
-        world_from_cam=np.asarray(poses, dtype=np.float64).reshape(-1, 3, 4),
-        intrinsics=np.asarray(ks, dtype=np.float64).reshape(-1, 4),
-        image_hw=np.asarray(hws, dtype=np.int64).reshape(-1, 2),
-        splits=splits,
-        normalization=Normalization.identity(),
+    return scene_from_lists(
+        root, NAME, names, poses, ks, hws, splits,
         sequence=tuple(n.split("/")[-1].split("_")[0] if "_" in n.split("/")[-1] else "" for n in names),
     )

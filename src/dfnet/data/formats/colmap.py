@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from dfnet.data.formats._colmap_io import read_binary_model, read_text_model
-from dfnet.data.normalization import Normalization
+from dfnet.data.formats._common import scene_from_lists
 from dfnet.data.scene import Scene
 
 NAME = "colmap"
@@ -78,15 +78,8 @@ def parse(root: Path, *, intrinsics=None, trainskip: int = 1, testskip: int = 1,
     width = max((len(d) for d in dist), default=0)
     distortion = np.asarray([np.pad(d, (0, width - len(d))) for d in dist]).reshape(len(dist), width) if width else None
     model = model_names.pop() if len(model_names) == 1 else ("MIXED" if model_names else "PINHOLE")
-    return Scene(
-        root=root,
-        format=NAME,
-        names=tuple(names),
-        world_from_cam=np.asarray(poses, dtype=np.float64).reshape(-1, 3, 4),
-        intrinsics=np.asarray(ks, dtype=np.float64).reshape(-1, 4),
-        image_hw=np.asarray(hws, dtype=np.int64).reshape(-1, 2),
-        splits={},
-        normalization=Normalization.identity(),
+    return scene_from_lists(
+        root, NAME, names, poses, ks, hws, {},
         camera_model=model,
         distortion=distortion,
         points=points,

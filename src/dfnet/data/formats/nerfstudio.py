@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dfnet.data.formats._common import check_rotation, read_text
+from dfnet.data.formats._common import check_rotation, read_text, scene_from_lists
 from dfnet.data.images import image_size
-from dfnet.data.normalization import Normalization
 from dfnet.data.scene import Scene
 from dfnet.errors import DataError
 
@@ -167,15 +166,8 @@ def parse(root: Path, *, intrinsics=None, trainskip: int = 1, testskip: int = 1,
     d = np.asarray(dist, dtype=np.float64).reshape(-1, 5)
     has_k3 = bool(np.any(d[:, 4] != 0))
     has_dist = bool(np.any(d != 0))
-    return Scene(
-        root=root,
-        format=NAME,
-        names=tuple(names),
-        world_from_cam=np.asarray(poses, dtype=np.float64).reshape(-1, 3, 4),
-        intrinsics=np.asarray(ks, dtype=np.float64).reshape(-1, 4),
-        image_hw=np.asarray(hws, dtype=np.int64).reshape(-1, 2),
-        splits=splits,
-        normalization=Normalization.identity(),
+    return scene_from_lists(
+        root, NAME, names, poses, ks, hws, splits,
         camera_model=("FULL_OPENCV" if has_k3 else "OPENCV") if has_dist else "PINHOLE",
         distortion=(d if has_k3 else d[:, :4]) if has_dist else None,
     )
