@@ -1,8 +1,5 @@
 """2-process (gloo, CPU) training equals 1-process training at the same global batch."""
 
-import os
-import socket
-
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
@@ -37,26 +34,20 @@ def _train(ctx: DistContext, steps=3):
     return {k: v.detach().clone() for k, v in net.state_dict().items()}
 
 
-def _worker(rank, port, out_path):
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
-    dist.init_process_group("gloo", rank=rank, world_size=2)
+def _worker(rank, store, out_path):
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", init_method=f"file://{store}", rank=rank, world_size=2)
     state = _train(DistContext(rank=rank, world_size=2))
     if rank == 0:
         torch.save(state, out_path)
     dist.destroy_process_group()
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_two_processes_match_one(tmp_path):
     torch.set_num_threads(1)
     single = _train(DistContext())
     out = tmp_path / "ddp.pt"
-    mp.spawn(_worker, args=(_free_port(), str(out)), nprocs=2, join=True)
+    mp.spawn(_worker, args=(str(tmp_path / "store"), str(out)), nprocs=2, join=True)
     double = torch.load(out, weights_only=True)
     for k in single:
         assert torch.allclose(single[k].float(), double[k].float(), atol=1e-5), k
