@@ -23,3 +23,22 @@ def test_quick_demo_runs_every_stage_and_resumes(tmp_path, capsys):
     assert main(["demo", "--out", str(out), "--quick", "--no-progress"]) == 0
     again = capsys.readouterr().out
     assert again.count("skipped") == 8
+
+
+def test_done_stage_whose_output_vanished_runs_again(tmp_path):
+    from dfnet.pipeline.stages import Stage, run_stages
+
+    out, calls = tmp_path / "made.txt", []
+
+    def make(resume):
+        calls.append(resume)
+        out.write_text("x")
+        return {"path": str(out)}
+
+    stages = [Stage("make", "make a file", 1.0, make, out)]
+    run_stages(stages, tmp_path / "state.json", echo=lambda s: None)
+    run_stages(stages, tmp_path / "state.json", echo=lambda s: None)
+    assert calls == [False]  # recorded as done and present: skipped
+    out.unlink()
+    run_stages(stages, tmp_path / "state.json", echo=lambda s: None)
+    assert calls == [False, False] and out.exists()

@@ -121,15 +121,16 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
 
     scale = (cfg.height * cfg.width) / (120 * 160)
     stages = [
-        Stage("scene", "generate the synthetic scene", 10 * scale + 2, make),
-        Stage("nerf", "train NeRF-H", cfg.nerf_minutes * 60 + 5, nerf_stage),
+        Stage("scene", "generate the synthetic scene", 10 * scale + 2, make, scene / "TrainSplit.txt"),
+        Stage("nerf", "train NeRF-H", cfg.nerf_minutes * 60 + 5, nerf_stage, nerf / "model.pt"),
         Stage("nerf_w", "train a frame-code NeRF-W (for the render comparison)", cfg.nerfw_minutes * 60 + 5,
-              nerfw_stage),
+              nerfw_stage, nerfw / "model.pt"),
         Stage("baseline", "train the PoseNet-style baseline", cfg.apr_minutes * 60 + 5,
-              apr_stage(base, baseline_cfg, None)),
+              apr_stage(base, baseline_cfg, None), base / "model.pt"),
         Stage("dfnet", "train DFNet (render pairs, triplet mining, RVS)", cfg.apr_minutes * 60 + 10,
-              apr_stage(dfn, apr, nerf)),
-        Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", cfg.finetune_minutes * 60 + 5, dm_stage),
+              apr_stage(dfn, apr, nerf), dfn / "model.pt"),
+        Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", cfg.finetune_minutes * 60 + 5, dm_stage,
+              dm / "model.pt"),
         Stage("eval", "evaluate every model (with and without refinement)", 30 + 40 * scale * cfg.refine_steps / 10,
               evaluate),
         Stage("report", "write the report", 30, report),

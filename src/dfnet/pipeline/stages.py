@@ -30,6 +30,8 @@ class Stage:
     """Expected wall time, for the ETA."""
     run: Callable[[bool], Any]
     """Called with ``resume`` (True when an earlier attempt was interrupted); returns a JSON-able result."""
+    output: Path | None = None
+    """What the stage writes; a stage recorded as done whose output has since disappeared runs again."""
 
 
 def _fmt(seconds: float) -> str:
@@ -44,7 +46,7 @@ def run_stages(stages: list[Stage], state_path: Path, echo: Callable[[str], None
     spent_ratio = 1.0
     for i, stage in enumerate(stages, 1):
         rec = state.get(stage.name, {})
-        if rec.get("status") == "done":
+        if rec.get("status") == "done" and (stage.output is None or stage.output.exists()):
             results[stage.name] = rec.get("result")
             echo(f"[{i}/{len(stages)}] {stage.title}: done earlier ({_fmt(rec.get('seconds', 0))}), skipped")
             continue
