@@ -17,8 +17,8 @@ from dfnet.data.synthetic.exposure import TEST_EXPOSURE, TRAIN_EXPOSURE, apply_e
 from dfnet.data.synthetic.layout import ROOM_HI, ROOM_LO, Box, Cylinder, Sphere, default_layout
 from dfnet.data.synthetic.noise import NoiseBank
 from dfnet.data.synthetic.render import render_frames, render_rays
-from dfnet.data.synthetic.trajectory import TEST_PATH, TRAIN_PATH, UNLABELED_PATH, camera_path, look_rotation
-from dfnet.data.synthetic.writer import format_7scenes_number, scene_assets
+from dfnet.data.synthetic.trajectory import TEST_VISIT, UNLABELED_VISIT, look_rotation
+from dfnet.data.synthetic.writer import format_7scenes_number, scene_assets, sequence_poses
 from dfnet.errors import ConfigError
 
 SMALL = dict(height=30, width=40, n_train=24, n_test=12, n_unlabeled=8, seed=3, device="cpu")
@@ -198,14 +198,17 @@ def test_colour_files_follow_the_recorded_exposure(scene: Path):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_test_views_are_new_but_inside_the_training_area(seed: int):
-    train = camera_path(200, TRAIN_PATH, np.random.default_rng([seed, 1, 1]))[:, :3, 3]
-    for spec, number in ((TEST_PATH, 2), (UNLABELED_PATH, 3)):
-        query = camera_path(100, spec, np.random.default_rng([seed, number, 1]))[:, :3, 3]
-        d = np.linalg.norm(query[:, None] - train[None], axis=-1).min(1)
-        assert np.median(d) >= 0.10
-        assert (query[:, :2].min(0) >= train[:, :2].min(0) - 0.05).all()
-        assert (query[:, :2].max(0) <= train[:, :2].max(0) + 0.05).all()
+def test_test_views_revisit_the_route_without_repeating_it(seed: int):
+    train = sequence_poses(200, 1, None, seed)
+    for visit, number in ((TEST_VISIT, 2), (UNLABELED_VISIT, 3)):
+        query = sequence_poses(100, number, visit, seed)
+        d = np.linalg.norm(query[:, None, :3, 3] - train[None, :, :3, 3], axis=-1).min(1)
+        assert 0.05 <= np.median(d) <= 0.3  # near the route, never on it
+        assert (np.abs(query[:, :2, 3]) < (1.7, 1.4)).all()  # the furniture-free floor (layout.default_layout)
+        assert ((query[:, 2, 3] > 1.1) & (query[:, 2, 3] < 1.8)).all()
+        turn = np.einsum("nji,mjk->nmik", query[:, :3, :3], train[:, :3, :3])
+        ang = np.degrees(np.arccos(np.clip((np.trace(turn, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+        assert np.median(ang.min(1)) >= 1.0
 
 
 def test_recorded_test_to_train_distance(scene: Path):

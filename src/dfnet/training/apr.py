@@ -201,7 +201,7 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
             out_of_time, first = False, st.batch
             for b in range(st.batch, n_batches):
                 idx = st.perm[b * bsz:(b + 1) * bsz].to(device)
-                for k, v in train_step(model, opt, d, idx, cfg, ctx).items():
+                for k, v in train_step(model, opt, d, idx, cfg, ctx, st.steps).items():
                     sums[k] = sums.get(k, 0.0) + v
                 st.steps += 1
                 st.batch = b + 1

@@ -52,6 +52,9 @@ class DfnetTrainConfig:
     """RVS rotation range per world axis, degrees (7-Scenes 10, Cambridge 7.5)."""
     rvs_d_max: float = 0.2
     """RVS camera centres are clamped to the training cameras' box grown by this, metres (0.2 / 1)."""
+    exposure_jitter: float = 0.0
+    """Photometric augmentation of the real and RVS images: log2 gain uniform in +-this, log2 gamma in a quarter
+    of it (0: none, as the paper and the official code; see :mod:`dfnet.training.augment`)."""
     triplet_weight: float = 1.0
     """Weight of the feature loss (the official code: 1)."""
     rvs_weight: float = 1.0

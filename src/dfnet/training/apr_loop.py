@@ -12,6 +12,7 @@ from dfnet.errors import TrainingDiverged
 from dfnet.geometry import pose12_from_matrix, pose_errors
 from dfnet.models.dfnet import DFNet
 from dfnet.training.apr_config import DfnetTrainConfig
+from dfnet.training.augment import exposure_jitter, jitter_draws
 from dfnet.training.distributed import DistContext, all_gather_cat, all_reduce_sum, average_gradients
 from dfnet.training.losses import feature_loss, pose_loss
 
@@ -61,19 +62,34 @@ class LoopState:
         return LoopState(**d)
 
 
+def _jitter(cfg: DfnetTrainConfig, step: int, n: int, shard: slice):
+    """``f(images, k)``: the exposure jitter of this step's k-th image group (identity when disabled)."""
+    if cfg.exposure_jitter <= 0:
+        return lambda images, k: images
+
+    def f(images: Tensor, k: int) -> Tensor:
+        gain, power = jitter_draws(n, cfg.exposure_jitter, cfg.seed, 2 * step + k)
+        return exposure_jitter(images, gain[shard], power[shard])
+
+    return f
+
+
 def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: Tensor,
-               cfg: DfnetTrainConfig, ctx: DistContext | None = None) -> dict[str, float]:
+               cfg: DfnetTrainConfig, ctx: DistContext | None = None, step: int = 0) -> dict[str, float]:
     """One Adam step of eq. 5 on the frames ``idx``: pose loss of real (+ rendered) images, the feature
-    loss between real and rendered features, and the RVS pose loss. Returns the loss terms.
+    loss between real and rendered features, and the RVS pose loss. Returns the loss terms. ``step`` (the
+    run's step count) seeds the exposure jitter.
 
     Distributed (``ctx``): ``idx`` is the global batch (the same on every rank); each rank computes its
     contiguous shard, the triplet loss runs on the real and rendered features gathered from every rank
     (so the mined batch is the single-process one), gradients and the returned terms are rank means.
     """
     ctx = ctx or DistContext()
-    idx = idx[ctx.shard(len(idx))]
+    shard = ctx.shard(len(idx))
+    jitter = _jitter(cfg, step, len(idx), shard)
+    idx = idx[shard]
     model.train()
-    real = data.images[idx]
+    real = jitter(data.images[idx], 0)
     gt = pose12_from_matrix(data.poses[idx])
     terms: dict[str, Tensor] = {}
     if cfg.render_pairs:
@@ -93,7 +109,7 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
     else:
         terms["pose"] = pose_loss(model.predict_pose(real), gt, cfg.pose_loss)
     if cfg.rvs:
-        terms["rvs"] = pose_loss(model.predict_pose(data.rvs_images[idx]),
+        terms["rvs"] = pose_loss(model.predict_pose(jitter(data.rvs_images[idx], 1)),
                                  pose12_from_matrix(data.rvs_poses[idx]), cfg.pose_loss)
     total = terms["pose"] + cfg.triplet_weight * terms.get("feature", 0.0) + cfg.rvs_weight * terms.get("rvs", 0.0)
     names = ["total", *terms]

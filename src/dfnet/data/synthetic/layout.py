@@ -74,7 +74,7 @@ def _table(cx: float, cy: float, yaw_deg: float, hx: float, hy: float, height: f
 
 
 def default_layout() -> tuple[Primitive, ...]:
-    """The furniture of the embedded room. Cameras move in |x| < 1.4, |y| < 1.1, 1.1 < z < 1.8: nothing is there."""
+    """The furniture of the embedded room. Cameras move in |x| < 1.7, |y| < 1.4, 1.1 < z < 1.8: nothing is there."""
     objects: list[Primitive] = [
         # north wall: a sideboard with a screen on it
         Box((-1.1, 1.72, 0.42), (0.75, 0.26, 0.42), "cabinet"),

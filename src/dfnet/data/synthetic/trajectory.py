@@ -2,7 +2,8 @@
 
 A path is a Lissajous curve in the horizontal plane with a slow height oscillation; the camera yaws
 around the room several times along it (so the training views see every wall from many places) with
-small pitch and roll wobbles. Poses are camera-to-world with OpenCV axes (x right, y down, z forward)
+small pitch and roll wobbles. The test and unlabeled sequences re-walk that route (:class:`Revisit`):
+they keep near it, as a second visit of a mapped room does, but never repeat a training pose. Poses are camera-to-world with OpenCV axes (x right, y down, z forward)
 in the world frame of :mod:`dfnet.data.synthetic.layout` (z up).
 """
 
@@ -50,10 +51,11 @@ def look_rotation(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.nd
     return np.stack([x_cam, y_cam, fwd], axis=-1)
 
 
-def camera_path(n: int, spec: PathSpec, rng: np.random.Generator) -> np.ndarray:
-    """``n`` camera-to-world poses (n, 4, 4) along a closed smooth path; phases drawn from ``rng``."""
-    t = np.arange(n, dtype=np.float64) / n
-    ph = rng.uniform(0, 2 * math.pi, size=8)
+def _route_poses(t: np.ndarray, spec: PathSpec, ph: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+    """Poses (len(t), 4, 4) of the path ``spec`` with phases ``ph`` (8,) at route parameters ``t`` (cycles).
+
+    ``offsets`` (len(t), 5): added x, y, z (metres) and yaw, pitch (radians); None adds nothing.
+    """
     x = spec.center[0] + spec.amp[0] * np.sin(2 * math.pi * spec.freq[0] * t + ph[0])
     y = spec.center[1] + spec.amp[1] * np.sin(2 * math.pi * spec.freq[1] * t + ph[1])
     z = spec.height[0] + spec.height[1] * np.sin(2 * math.pi * spec.height[2] * t + ph[2])
@@ -61,20 +63,67 @@ def camera_path(n: int, spec: PathSpec, rng: np.random.Generator) -> np.ndarray:
     yaw = ph[3] + 2 * math.pi * spec.turns * t + wob * np.sin(2 * math.pi * 5 * t + ph[4])
     pitch = math.radians(spec.pitch_deg[0]) + math.radians(spec.pitch_deg[1]) * np.sin(2 * math.pi * 4 * t + ph[5])
     roll = math.radians(spec.roll_deg) * np.sin(2 * math.pi * 3 * t + ph[6])
-    pose = np.tile(np.eye(4), (n, 1, 1))
+    if offsets is not None:
+        x, y, z = x + offsets[:, 0], y + offsets[:, 1], z + offsets[:, 2]
+        yaw, pitch = yaw + offsets[:, 3], pitch + offsets[:, 4]
+    pose = np.tile(np.eye(4), (len(t), 1, 1))
     pose[:, :3, :3] = look_rotation(yaw, pitch, roll)
     pose[:, :3, 3] = np.stack([x, y, z], axis=-1)
     return pose
 
 
+def _phases(rng: np.random.Generator) -> np.ndarray:
+    return rng.uniform(0, 2 * math.pi, size=8)
+
+
+def camera_path(n: int, spec: PathSpec, rng: np.random.Generator) -> np.ndarray:
+    """``n`` camera-to-world poses (n, 4, 4) along a closed smooth path; phases drawn from ``rng``."""
+    return _route_poses(np.arange(n, dtype=np.float64) / n, spec, _phases(rng))
+
+
+@dataclass(frozen=True)
+class Revisit:
+    """A later walk along a mapped route (as 7-Scenes' test sequences re-walk the room): the route at a
+    varying pace, displaced by smooth offsets that change a few times per sequence."""
+
+    offset_m: float
+    """Amplitude of the horizontal offsets from the route (per axis), metres."""
+    height_m: float
+    """Amplitude of the height offset, metres."""
+    yaw_deg: float
+    """Amplitude of the yaw offset, degrees."""
+    pitch_deg: float
+    """Amplitude of the pitch offset, degrees."""
+    cycles: tuple[int, int] = (5, 9)
+    """Range of the offsets' cycles per sequence (each offset is a sum of two sines drawn from it)."""
+    pace: float = 0.02
+    """Amplitude of the pace wobble, as a fraction of the route."""
+    start: float = 0.0
+    """Where on the route (fraction) the walk starts."""
+
+
+def revisit_path(n: int, route: PathSpec, route_rng: np.random.Generator, visit: Revisit,
+                 rng: np.random.Generator) -> np.ndarray:
+    """``n`` poses (n, 4, 4) walking once more along the route that ``camera_path(., route, route_rng)``
+    follows (same phases), per ``visit``; the offsets and pace are drawn from ``rng``."""
+    ph = _phases(route_rng)
+    t = np.arange(n, dtype=np.float64) / n
+    u = visit.start + t + visit.pace * np.sin(2 * math.pi * 2 * t + rng.uniform(0, 2 * math.pi))
+    amp = np.array([visit.offset_m, visit.offset_m, visit.height_m, math.radians(visit.yaw_deg),
+                    math.radians(visit.pitch_deg)])
+    freq = rng.integers(visit.cycles[0], visit.cycles[1] + 1, size=(5, 2))
+    phase = rng.uniform(0, 2 * math.pi, size=(5, 2))
+    waves = np.sin(2 * math.pi * freq[None] * t[:, None, None] + phase[None]).sum(-1) / math.sqrt(2.0)
+    return _route_poses(u, route, ph, waves * amp)
+
+
 TRAIN_PATH = PathSpec(freq=(4, 5), amp=(1.3, 0.95), turns=7.0)
 """The training sequence: a wide Lissajous covering the free floor, seven turns."""
-TEST_PATH = PathSpec(freq=(3, 2), amp=(1.05, 0.75), center=(0.05, -0.05), height=(1.45, 0.15, 2), turns=-2.0,
-                     yaw_wobble_deg=15.0, pitch_deg=(-12.0, 8.0), roll_deg=3.0)
-"""The test sequence: another curve inside the training area, turning the other way."""
-UNLABELED_PATH = PathSpec(freq=(1, 2), amp=(1.1, 0.8), center=(-0.05, 0.05), height=(1.5, 0.15, 1), turns=2.0,
-                          yaw_wobble_deg=25.0, pitch_deg=(-10.0, 8.0), roll_deg=3.0)
-"""The unlabeled sequence for semi-supervised fine-tuning: a third curve."""
+TEST_VISIT = Revisit(offset_m=0.2, height_m=0.1, yaw_deg=12.0, pitch_deg=6.0)
+"""The test sequence: the training route walked again, up to ~0.3 m and ~17 deg off it (median nearest
+training pose, by t + 0.02 r: 0.2 m / 5 deg, close to a 7-Scenes test sequence against its training frames)."""
+UNLABELED_VISIT = Revisit(offset_m=0.2, height_m=0.1, yaw_deg=12.0, pitch_deg=6.0, start=0.5)
+"""The unlabeled sequence for semi-supervised fine-tuning: a third walk, started half-way along the route."""
 
 
 def nearest_distances(query_N3: np.ndarray, ref_M3: np.ndarray) -> np.ndarray:

@@ -31,7 +31,8 @@ from dfnet.data.synthetic.layout import LIGHTS, ROOM_HI, ROOM_LO, default_layout
 from dfnet.data.synthetic.noise import NoiseBank
 from dfnet.data.synthetic.render import Occluders, render_frames
 from dfnet.data.synthetic.shadows import build_shadow_map
-from dfnet.data.synthetic.trajectory import TEST_PATH, TRAIN_PATH, UNLABELED_PATH, camera_path, nearest_distances
+from dfnet.data.synthetic.trajectory import (TEST_VISIT, TRAIN_PATH, UNLABELED_VISIT, camera_path, nearest_distances,
+                                             revisit_path)
 from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 
@@ -39,10 +40,19 @@ logger = logging.getLogger(__name__)
 
 TRANSIENT_FRACTION = 0.15
 """Fraction of frames of every sequence with a transient occluder."""
-SEQUENCES = (("train", "Train", 1, TRAIN_PATH, ex.TRAIN_EXPOSURE),
-             ("test", "Test", 2, TEST_PATH, ex.TEST_EXPOSURE),
-             ("unlabeled", "Unlabeled", 3, UNLABELED_PATH, ex.TEST_EXPOSURE))
-"""(split, split-file prefix, sequence number, path, exposure range) of each sequence."""
+SEQUENCES = (("train", "Train", 1, None, ex.TRAIN_EXPOSURE),
+             ("test", "Test", 2, TEST_VISIT, ex.TEST_EXPOSURE),
+             ("unlabeled", "Unlabeled", 3, UNLABELED_VISIT, ex.TEST_EXPOSURE))
+"""(split, split-file prefix, sequence number, revisit of the training route (None: the route itself),
+exposure range) of each sequence."""
+
+
+def sequence_poses(n: int, number: int, visit, seed: int) -> np.ndarray:
+    """Camera-to-world poses (n, 4, 4) of sequence ``number``: the training route, or a revisit of it."""
+    route_rng = np.random.default_rng([seed, 1, 1])
+    if visit is None:
+        return camera_path(n, TRAIN_PATH, route_rng)
+    return revisit_path(n, TRAIN_PATH, route_rng, visit, np.random.default_rng([seed, number, 1]))
 
 
 def format_7scenes_number(v: float) -> str:
@@ -163,12 +173,12 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
     (root / "camera-intrinsics.txt").write_text(intrinsics_text(*intr))
     prims, bank, maps = scene_assets(seed, height, device)
     sequences, centres = {}, {}
-    for split, prefix, number, path, exp_range in SEQUENCES:
+    for split, prefix, number, visit, exp_range in SEQUENCES:
         n = counts[split]
         if n == 0:
             continue
         (root / f"{prefix}Split.txt").write_text(f"sequence{number}\n")
-        poses = camera_path(n, path, np.random.default_rng([seed, number, 1]))
+        poses = sequence_poses(n, number, visit, seed)
         gains, gammas = ex.exposure_schedule(n, exp_range, np.random.default_rng([seed, number, 2]))
         tr = ex.draw_transients(n, TRANSIENT_FRACTION, np.random.default_rng([seed, number, 3]))
         folder = f"seq-{number:02d}"
