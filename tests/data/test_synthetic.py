@@ -94,7 +94,8 @@ def test_poses_are_rigid_and_inside_the_room(scene: Path):
         r = m[:, :3, :3]
         np.testing.assert_allclose(r.transpose(0, 2, 1) @ r, np.tile(np.eye(3), (n, 1, 1)), atol=1e-6)
         np.testing.assert_allclose(np.linalg.det(r), 1.0, atol=1e-6)
-        assert (m[:, :3, 3] > np.array(ROOM_LO) + 0.8).all() and (m[:, :3, 3] < np.array(ROOM_HI) - 0.7).all()
+        assert (m[:, :3, 3] > np.array(ROOM_LO) + 0.6).all() and (m[:, :3, 3] < np.array(ROOM_HI) - 0.6).all()
+        assert (np.abs(m[:, :2, 3]) < (1.7, 1.4)).all()  # the furniture-free floor (layout.default_layout)
         # OpenCV axes: the image's "down" (camera +y) points roughly down in the z-up world
         assert (m[:, 2, 1] < -0.7).all()
 

@@ -69,9 +69,10 @@ def test_train_writes_run_and_eval(scene, tmp_path):
 
 
 def test_resume_continues_exactly(scene, tmp_path):
-    cfg3 = replace(TINY, epochs=3)
+    """Exposure jitter on: its draws are seeded by the step, so a resumed run draws the same ones."""
+    cfg3 = replace(TINY, epochs=3, exposure_jitter=1.0)
     straight = train_dfnet(scene, None, tmp_path / "a", cfg3, renderer=FloorRenderer(), progress=False)
-    half = train_dfnet(scene, None, tmp_path / "b", replace(TINY, epochs=1), renderer=FloorRenderer(),
+    half = train_dfnet(scene, None, tmp_path / "b", replace(cfg3, epochs=1), renderer=FloorRenderer(),
                        progress=False)
     train_dfnet(scene, None, half, cfg3, resume=True, renderer=FloorRenderer(), progress=False)
     a = load_checkpoint(straight / "checkpoint.pt")

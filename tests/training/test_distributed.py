@@ -40,6 +40,7 @@ def _worker(rank, store, out_path):
     state = _train(DistContext(rank=rank, world_size=2))
     if rank == 0:
         torch.save(state, out_path)
+    dist.barrier()  # no rank tears gloo down while the other still talks to it (an exit-time abort otherwise)
     dist.destroy_process_group()
 
 

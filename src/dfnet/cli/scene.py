@@ -17,7 +17,7 @@ class MakeSceneOptions:
     """Image height, pixels."""
     width: int = arg(160, help="image width in pixels")
     """Image width, pixels."""
-    n_train: int = arg(200, help="frames in the train sequence (seq-01)")
+    n_train: int = arg(1000, help="frames in the train sequence (seq-01; a 7-Scenes sequence has 1000)")
     """Frames in the train sequence."""
     n_test: int = arg(100, help="frames in the test sequence (seq-02)")
     """Frames in the test sequence."""

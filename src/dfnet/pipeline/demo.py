@@ -27,7 +27,7 @@ class DemoConfig:
     """Synthetic scene image height (pixels)."""
     width: int = 160
     """Synthetic scene image width (pixels)."""
-    n_train: int = 200
+    n_train: int = 1000
     n_test: int = 100
     n_unlabeled: int = 100
     nerf_minutes: float = 2.5

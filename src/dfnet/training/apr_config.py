@@ -123,8 +123,11 @@ PRESETS: dict[str, DfnetTrainConfig] = {
     # couple of CPU minutes allow, and RVS every 2 epochs over +-0.3 m / +-20 deg: the synthetic test
     # trajectory leaves the training one by more than 7-Scenes' does (measured at 4 CPU-minutes on the demo
     # scene: 0.77 m / 18.3 deg with these ranges against 0.85 m / 17.0 deg with 0.2 m / 10 deg every 5).
+    # Exposure jitter (+-1 stop): the test and unlabeled sequences are shot at exposures outside the training
+    # range; measured on the 1000-frame scene, 4 CPU-minutes, baseline 0.81 m / 17.1 deg -> 0.59 m / 12.3 deg.
     "synthetic": DfnetTrainConfig(width_mult=0.25, adapt_channels=8, feature_channels=16, weights="random",
                                   input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper", lr=1e-4,
+                                  exposure_jitter=1.0,
                                   rvs_every=2, rvs_trans=0.3, rvs_rot_deg=20.0, plateau_patience=10,
                                   early_stop_patience=40, epochs=400,
                                   minutes=2.0, checkpoint_every_s=30.0),

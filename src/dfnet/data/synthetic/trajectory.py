@@ -3,8 +3,9 @@
 A path is a Lissajous curve in the horizontal plane with a slow height oscillation; the camera yaws
 around the room several times along it (so the training views see every wall from many places) with
 small pitch and roll wobbles. The test and unlabeled sequences re-walk that route (:class:`Revisit`):
-they keep near it, as a second visit of a mapped room does, but never repeat a training pose. Poses are camera-to-world with OpenCV axes (x right, y down, z forward)
-in the world frame of :mod:`dfnet.data.synthetic.layout` (z up).
+they keep near it, as a second visit of a mapped room does, but never repeat a training pose. Poses are
+camera-to-world with OpenCV axes (x right, y down, z forward) in the world frame of
+:mod:`dfnet.data.synthetic.layout` (z up).
 """
 
 from __future__ import annotations

@@ -31,8 +31,14 @@ from dfnet.data.synthetic.layout import LIGHTS, ROOM_HI, ROOM_LO, default_layout
 from dfnet.data.synthetic.noise import NoiseBank
 from dfnet.data.synthetic.render import Occluders, render_frames
 from dfnet.data.synthetic.shadows import build_shadow_map
-from dfnet.data.synthetic.trajectory import (TEST_VISIT, TRAIN_PATH, UNLABELED_VISIT, camera_path, nearest_distances,
-                                             revisit_path)
+from dfnet.data.synthetic.trajectory import (
+    TEST_VISIT,
+    TRAIN_PATH,
+    UNLABELED_VISIT,
+    camera_path,
+    nearest_distances,
+    revisit_path,
+)
 from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 
@@ -105,7 +111,7 @@ def make_scene(
     *,
     height: int = 120,
     width: int = 160,
-    n_train: int = 200,
+    n_train: int = 1000,
     n_test: int = 100,
     n_unlabeled: int = 100,
     seed: int = 0,
