@@ -1,7 +1,7 @@
 """Generation speed and properties of the embedded synthetic scene (``dfnet make-scene``).
 
 Run: ``.venv/bin/python -m bench.synthetic_scene [--work /tmp/bench-synthetic] [--big-frames 4]``.
-Times the default scene (200/100/100 frames at 120x160) end to end (wall and process CPU time, with the
+Times the default scene (1000/100/100 frames at 120x160) end to end (wall and process CPU time, with the
 load average at the start: the machine is shared), a few frames at 480x640, and reports the test-to-train
 camera distance, viewing-direction coverage, exposure ranges and transient fractions read back from
 the written files. Writes the ``synthetic`` section of docs/benchmarks.md and docs/bench-synthetic.json.
@@ -69,7 +69,7 @@ def main() -> None:
         "",
         f"Machine: {res['machine']}; torch CPU threads capped at 1 while rendering (the `make_scene` default).",
         "",
-        f"- 200/100/100 frames at 120x160: **{d['wall_s']:.1f} s wall**, {d['cpu_s']:.1f} s CPU "
+        f"- 1000/100/100 frames at 120x160: **{d['wall_s']:.1f} s wall**, {d['cpu_s']:.1f} s CPU "
         f"(1-min load average {d['load_avg_1min']:.1f} at the start on this shared 2-core machine).",
     ]
     if "big" in res:
