@@ -112,6 +112,7 @@ def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path,
 
 def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
     base = next((r for r in rows if r["variant"] == "baseline"), None)
+    splits = load_scene(scene).splits
     lines = [
         "## DFNet ablation (synthetic scene, CPU preset, equal time budget)",
         "",
@@ -119,8 +120,8 @@ def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
         f"{args.clock}`{' --quick' if args.quick else ''}. Machine: {machine()}; torch threads {args.threads}; "
         f"{args.load_note}. Each row trains for the same {args.minutes} min of {args.clock} time (NeRF-H "
         f"rendering of pairs and "
-        f"RVS views included) on the 200-frame training sequence (10% held out for selection) and is "
-        f"evaluated on the 100-frame test sequence. NeRF-H: `{nerf}`.",
+        f"RVS views included) on the {len(splits['train'])}-frame training sequence (10% held out for "
+        f"selection) and is evaluated on the {len(splits['test'])}-frame test sequence. NeRF-H: `{nerf}`.",
         "",
         "| variant | median t (m) | median r (deg) | vs baseline t / r | epochs | steps | render s | "
         "feat. spread | d_neg/d_pos |",
