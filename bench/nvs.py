@@ -72,26 +72,10 @@ def exposure_outside(scene_dir: Path, names: tuple[str, ...]) -> list[bool]:
     return out
 
 
-def _blur(img: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Separable Gaussian blur of (B, 3, H, W) images (identity for sigma < 0.3 px)."""
-    if sigma < 0.3:
-        return img
-    r = int(math.ceil(3 * sigma))
-    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=img.dtype) / sigma) ** 2)
-    k = (k / k.sum()).to(img.device)
-    c = img.shape[1]
-    img = torch.nn.functional.pad(img, (r, r, r, r), mode="replicate")
-    img = torch.nn.functional.conv2d(img, k.view(1, 1, 1, -1).repeat(c, 1, 1, 1), groups=c)
-    return torch.nn.functional.conv2d(img, k.view(1, 1, -1, 1).repeat(c, 1, 1, 1), groups=c)
-
-
-def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr: float = 0.03, t_lr: float | None = None,
-                  blur_px: float = 0.0, seed: int = 0) -> dict:
+def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr: float = 0.03, seed: int = 0) -> dict:
     """Perturb ``n`` test poses by exactly 10 cm and 5 deg (random directions, camera frame) and minimise the
-    photometric MSE of 60x80 renders over a twist with Adam (learning rate ``lr`` for the rotation,
-    ``t_lr`` (default ``lr``) for the translation, both cosine-decayed; coarse to fine when ``blur_px`` > 0: both
-    images blurred with a Gaussian whose sigma falls linearly from ``blur_px`` to 0 over the first 60% of the steps).
-    Medians are the usual ones (the mean of the two middle values for an even count)."""
+    photometric MSE of 60x80 renders over a twist with Adam (cosine-decayed ``lr``; 0.03 by measurement: 0.005 to
+    0.02 converge slower, 0.06 and above diverge). Medians are the usual ones (the mean of the two middle values)."""
     renderer = load_nerf(run)
     g = torch.Generator().manual_seed(seed)
     idx = torch.linspace(0, len(test) - 1, n).round().long().tolist()
@@ -104,24 +88,21 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr: fl
     start = compose(gt, delta)  # camera-frame rotation about the centre, then a 10 cm shift of the centre
     start[:, :, 3] = gt[:, :, 3] + tdir * 0.10
     t0, r0 = pose_errors(start, gt)
-    w, v = torch.zeros(n, 3, requires_grad=True), torch.zeros(n, 3, requires_grad=True)
-    t_lr = lr if t_lr is None else t_lr
-    opt = torch.optim.Adam([{"params": [w], "lr": lr, "base": lr}, {"params": [v], "lr": t_lr, "base": t_lr}])
+    xi = torch.zeros(n, 6, requires_grad=True)
+    opt = torch.optim.Adam([xi], lr=lr)
     t_start = time.perf_counter()
     for s in range(steps):
         for grp in opt.param_groups:
-            grp["lr"] = grp["base"] * 0.5 * (1 + math.cos(math.pi * s / steps))
-        pose = compose(start, se3_exp(torch.cat([w, v], -1)))
+            grp["lr"] = lr * 0.5 * (1 + math.cos(math.pi * s / steps))
+        pose = compose(start, se3_exp(xi))
         img = renderer.render(pose, f.intrinsics, f.hw, f.histograms)
-        sigma = blur_px * max(0.0, 1.0 - s / (0.6 * steps))
-        loss = (_blur(img, sigma) - _blur(f.images, sigma)).square().mean()
+        loss = (img - f.images).square().mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
-    final = compose(start, se3_exp(torch.cat([w, v], -1).detach()))
+    final = compose(start, se3_exp(xi.detach()))
     t1, r1 = pose_errors(final, gt)
-    return {"n": n, "steps": steps, "lr": lr, "t_lr": t_lr, "blur_px": blur_px,
-            "seconds": round(time.perf_counter() - t_start, 1),
+    return {"n": n, "steps": steps, "lr": lr, "seconds": round(time.perf_counter() - t_start, 1),
             "median_t_m_before": float(np.median(t0)), "median_r_deg_before": float(np.median(r0)),
             "median_t_m_after": float(np.median(t1)), "median_r_deg_after": float(np.median(r1)),
             "t_m_after": [round(float(v), 4) for v in t1], "r_deg_after": [round(float(v), 3) for v in r1]}

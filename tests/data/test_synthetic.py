@@ -24,14 +24,7 @@ from dfnet.errors import ConfigError
 SMALL = dict(height=30, width=40, n_train=24, n_test=12, n_unlabeled=8, seed=3, device="cpu")
 SEQS = (("seq-01", "train", 24), ("seq-02", "test", 12), ("seq-03", "unlabeled", 8))
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Render with one torch thread, as make_scene does (two spinning OpenMP threads crawl on a busy machine)."""
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

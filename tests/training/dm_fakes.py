@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import pytest
 import torch
 from torch import Tensor, nn
 
@@ -69,11 +68,3 @@ def look_down(x: float, y: float, z: float, dtype=torch.float64) -> Tensor:
     """Camera at (x, y, z) looking straight down at the plane (OpenGL axes: camera -z is world -z). (3, 4)."""
     return torch.tensor([[1.0, 0, 0, x], [0, 1, 0, y], [0, 0, 1, z]], dtype=dtype)
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Run these small-tensor tests on one torch thread (much faster on a CPU shared with other jobs)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)

@@ -19,14 +19,7 @@ TINY = DfnetTrainConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, 
                         render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=2, epochs=2,
                         val_fraction=0.15, render_batch=16)
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny convolutions: one thread is faster, and far faster on a shared, loaded machine."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

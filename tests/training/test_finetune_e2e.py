@@ -17,8 +17,10 @@ from dfnet.errors import ConfigError
 from dfnet.models.dfnet import load_dfnet, model_payload
 from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
 from dfnet.training.runstate import read_run_config, write_run_config
-from tests.training.dm_fakes import PlaneRenderer, look_down, one_thread  # noqa: F401
+from tests.training.dm_fakes import PlaneRenderer, look_down
 from tests.training.test_finetune_step import _tiny_dfnet
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 HW = (32, 32)
 K = (16.0, 16.0, 16.0, 16.0)

@@ -8,7 +8,9 @@ from dfnet.data.frames import Frames
 from dfnet.models.dfnet import DFNetArch, build_dfnet
 from dfnet.training.finetune import FinetuneConfig, finetune_step, freeze, freeze_batchnorm, matching_config
 from dfnet.training.unlabeled import holdout_positions, parse_data_split
-from tests.training.dm_fakes import PlaneRenderer, look_down, one_thread  # noqa: F401
+from tests.training.dm_fakes import PlaneRenderer, look_down
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 HW = (32, 32)
 

@@ -13,7 +13,9 @@ from dfnet.training.matching import (
     photometric_loss,
     render_for_matching,
 )
-from tests.training.dm_fakes import ConvFeatures, one_thread  # noqa: F401  (autouse fixture)
+from tests.training.dm_fakes import ConvFeatures
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_identical_inputs_give_zero_for_both_forms():

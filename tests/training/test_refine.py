@@ -1,9 +1,12 @@
+import pytest
 import torch
 
 from dfnet.geometry import compose, pose_errors, se3_exp
 from dfnet.training.matching import MatchingConfig
 from dfnet.training.refine import RefineConfig, orthonormal_pose, refine_poses
-from tests.training.dm_fakes import ConvFeatures, PlaneRenderer, look_down, one_thread  # noqa: F401
+from tests.training.dm_fakes import ConvFeatures, PlaneRenderer, look_down
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 K = torch.tensor([[14.0, 14.0, 16.0, 12.0]]).expand(3, 4)
 HIST = torch.ones(3, 10) / 10

@@ -62,16 +62,13 @@ class LoopState:
         return LoopState(**d)
 
 
-def _jitter(cfg: DfnetTrainConfig, step: int, n: int, shard: slice):
-    """``f(images, k)``: the exposure jitter of this step's k-th image group (identity when disabled)."""
+def _jitter(images: Tensor, cfg: DfnetTrainConfig, step: int, group: int, n: int, shard: slice) -> Tensor:
+    """This rank's ``shard`` of the exposure jitter of a global batch of ``n``, for image ``group`` (0 real,
+    1 RVS) of ``step``; the images unchanged when the jitter is off."""
     if cfg.exposure_jitter <= 0:
-        return lambda images, k: images
-
-    def f(images: Tensor, k: int) -> Tensor:
-        gain, power = jitter_draws(n, cfg.exposure_jitter, cfg.seed, 2 * step + k)
-        return exposure_jitter(images, gain[shard], power[shard])
-
-    return f
+        return images
+    gain, power = jitter_draws(n, cfg.exposure_jitter, cfg.seed, 2 * step + group)
+    return exposure_jitter(images, gain[shard], power[shard])
 
 
 def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: Tensor,
@@ -85,11 +82,10 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
     (so the mined batch is the single-process one), gradients and the returned terms are rank means.
     """
     ctx = ctx or DistContext()
-    shard = ctx.shard(len(idx))
-    jitter = _jitter(cfg, step, len(idx), shard)
+    n, shard = len(idx), ctx.shard(len(idx))
     idx = idx[shard]
     model.train()
-    real = jitter(data.images[idx], 0)
+    real = _jitter(data.images[idx], cfg, step, 0, n, shard)
     gt = pose12_from_matrix(data.poses[idx])
     terms: dict[str, Tensor] = {}
     if cfg.render_pairs:
@@ -109,7 +105,7 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
     else:
         terms["pose"] = pose_loss(model.predict_pose(real), gt, cfg.pose_loss)
     if cfg.rvs:
-        terms["rvs"] = pose_loss(model.predict_pose(jitter(data.rvs_images[idx], 1)),
+        terms["rvs"] = pose_loss(model.predict_pose(_jitter(data.rvs_images[idx], cfg, step, 1, n, shard)),
                                  pose12_from_matrix(data.rvs_poses[idx]), cfg.pose_loss)
     total = terms["pose"] + cfg.triplet_weight * terms.get("feature", 0.0) + cfg.rvs_weight * terms.get("rvs", 0.0)
     names = ["total", *terms]
