@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from bench._report import machine, write_section
+from bench._report import ROOT, machine, write_section
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.nerf import evaluate_nerf, psnr, render_frames
-from dfnet.geometry import compose, pose_errors, se3_exp
+from dfnet.geometry import compose, pivot_update, pose_errors, se3_exp
 from dfnet.models.nerfh import load_nerf
 from dfnet.training.nerf import preset, train_nerf
 
@@ -72,10 +72,18 @@ def exposure_outside(scene_dir: Path, names: tuple[str, ...]) -> list[bool]:
     return out
 
 
-def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr: float = 0.03, seed: int = 0) -> dict:
+def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot: float = 0.015,
+                  lr_trans: float = 0.03, pivot: bool = True, seed: int = 0) -> dict:
     """Perturb ``n`` test poses by exactly 10 cm and 5 deg (random directions, camera frame) and minimise the
-    photometric MSE of 60x80 renders over a twist with Adam (cosine-decayed ``lr``; 0.03 by measurement: 0.005 to
-    0.02 converge slower, 0.06 and above diverge). Medians are the usual ones (the mean of the two middle values)."""
+    photometric MSE of 60x80 renders over a camera-frame update with Adam (cosine-decayed learning rates).
+
+    ``pivot``: the update rotates about the point at the median rendered depth of the start pose
+    (:func:`dfnet.geometry.pivot_update`) instead of the camera centre: a rotation about the centre and a
+    sideways translation shift the image alike, and Adam's per-coordinate steps crawl along that valley.
+    Measured on the 5-min grid NeRF (medians of the 10 poses): centre, 0.03 for both, 6.29 cm / 0.99 deg;
+    pivot 0.03 / 0.03: 3.01 cm / 0.68 deg (one pose drifts to 44 cm); pivot 0.02 / 0.02: 3.63 cm / 0.74 deg;
+    pivot 0.01 / 0.03: 2.62 cm / 0.51 deg; pivot 0.01 / 0.05: 2.64 cm / 0.50 deg; pivot 0.015 / 0.03: 2.49 cm /
+    0.51 deg. Medians are the usual ones (the mean of the two middle values)."""
     renderer = load_nerf(run)
     g = torch.Generator().manual_seed(seed)
     idx = torch.linspace(0, len(test) - 1, n).round().long().tolist()
@@ -83,29 +91,39 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr: fl
     axis = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     tdir = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     delta = se3_exp(torch.cat([axis * math.radians(5.0), torch.zeros(n, 3)], -1))
-    delta[:, :, 3] = tdir * 0.10
     gt = f.world_from_cam
     start = compose(gt, delta)  # camera-frame rotation about the centre, then a 10 cm shift of the centre
     start[:, :, 3] = gt[:, :, 3] + tdir * 0.10
     t0, r0 = pose_errors(start, gt)
-    xi = torch.zeros(n, 6, requires_grad=True)
-    opt = torch.optim.Adam([xi], lr=lr)
+    depth = torch.zeros(n)
+    if pivot:
+        with torch.no_grad():
+            out = renderer.render_rays_nerf(renderer.normalization.nerf_from_apr(start), f.intrinsics, f.hw,
+                                            f.histograms)
+            depth = out.depth.reshape(n, -1).median(-1).values * renderer.normalization.metres_per_nerf_unit
+    omega = torch.zeros(n, 3, requires_grad=True)
+    v = torch.zeros(n, 3, requires_grad=True)
+    lrs = (lr_rot, lr_trans)
+    opt = torch.optim.Adam([{"params": [omega], "lr": lr_rot}, {"params": [v], "lr": lr_trans}])
     t_start = time.perf_counter()
     for s in range(steps):
-        for grp in opt.param_groups:
-            grp["lr"] = lr * 0.5 * (1 + math.cos(math.pi * s / steps))
-        pose = compose(start, se3_exp(xi))
+        for grp, base in zip(opt.param_groups, lrs, strict=True):
+            grp["lr"] = base * 0.5 * (1 + math.cos(math.pi * s / steps))
+        pose = compose(start, pivot_update(torch.cat([omega, v], -1), depth))
         img = renderer.render(pose, f.intrinsics, f.hw, f.histograms)
         loss = (img - f.images).square().mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
-    final = compose(start, se3_exp(xi.detach()))
+    with torch.no_grad():
+        final = compose(start, pivot_update(torch.cat([omega, v], -1), depth))
     t1, r1 = pose_errors(final, gt)
-    return {"n": n, "steps": steps, "lr": lr, "seconds": round(time.perf_counter() - t_start, 1),
+    return {"n": n, "steps": steps, "lr_rot": lr_rot, "lr_trans": lr_trans, "pivot": pivot,
+            "seconds": round(time.perf_counter() - t_start, 1),
             "median_t_m_before": float(np.median(t0)), "median_r_deg_before": float(np.median(r0)),
             "median_t_m_after": float(np.median(t1)), "median_r_deg_after": float(np.median(r1)),
-            "t_m_after": [round(float(v), 4) for v in t1], "r_deg_after": [round(float(v), 3) for v in r1]}
+            "t_m_after": [round(float(v), 4) for v in t1], "r_deg_after": [round(float(v), 3) for v in r1],
+            "pivot_depth_m": [round(float(d), 2) for d in depth]}
 
 
 def row(name: str, r: dict) -> str:
@@ -121,6 +139,8 @@ def main() -> None:
     ap.add_argument("--scene", type=Path, default=None, help="synthetic scene (made with make_scene if absent)")
     ap.add_argument("--work", type=Path, default=Path("bench-out/nvs"))
     ap.add_argument("--mlp-test-frames", type=int, default=5, help="test frames rendered for the slow MLP")
+    ap.add_argument("--pose-recovery-only", action="store_true",
+                    help="rerun only the pose recovery on WORK/field-grid and update the saved results")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     scene_dir = a.scene or a.work / "scene"
@@ -128,6 +148,8 @@ def main() -> None:
         from dfnet.data.synthetic import make_scene
 
         make_scene(scene_dir)
+    if a.pose_recovery_only:
+        return pose_recovery_only(a.work, scene_dir)
     scene = load_scene(scene_dir)
     test = load_frames(scene, "test", (60, 80))
     load = os.getloadavg()[0]
@@ -169,9 +191,25 @@ def main() -> None:
     res["pose_recovery"] = pose_recovery(a.work / "field-grid", test)
     res["load_at_end"] = os.getloadavg()[0]
     print(json.dumps(res["pose_recovery"]), flush=True)
+    write_results(res)
+
+
+def pose_recovery_only(work: Path, scene_dir: Path) -> None:
+    """Rerun only the pose-recovery part on the saved grid run and update the saved results."""
+    res = json.loads((ROOT / "docs" / "bench-nvs.json").read_text())
+    test = load_frames(load_scene(scene_dir), "test", (60, 80))
+    res["pose_recovery"] = pose_recovery(work / "field-grid", test)
+    res["pose_recovery"]["load"] = os.getloadavg()[0]
+    print(json.dumps(res["pose_recovery"]), flush=True)
+    write_results(res)
+
+
+def write_results(res: dict) -> None:
+    fields, app, am, load = res["fields"], res["appearance"], res["appearance"]["minutes"], res["load_at_start"]
+    n_out = res["appearance"]["frames_outside"]
     g, m = fields["grid"], fields["mlp"]
     pr = res["pose_recovery"]
-    md = f"""## NeRF-H: fields, appearance, pose recovery (`python -m bench.nvs --minutes {a.minutes:g}`)
+    md = f"""## NeRF-H: fields, appearance, pose recovery (`python -m bench.nvs --minutes {res['minutes']:g}`)
 
 Synthetic scene (`dfnet make-scene`, 120x160), NeRF trained and evaluated at 60x80; {res['machine']};
 1-min load average {load:.1f} at the start, {res['load_at_end']:.1f} at the end (the CPU was shared).
@@ -183,12 +221,14 @@ Synthetic scene (`dfnet make-scene`, 120x160), NeRF trained and evaluated at 60x
 
 Grid - MLP: {g['test_psnr'] - m['test_psnr']:+.2f} dB; speed ratio {g['fps_80x60'] / max(m['fps_80x60'], 1e-9):.0f}x.
 
-Appearance (grid, {am:g} min each), mean test PSNR on the {len(idx_out)} test frames whose exposure is outside
+Appearance (grid, {am:g} min each), mean test PSNR on the {n_out} test frames whose exposure is outside
 the training range: histogram {app['histogram']['psnr_outside']:.2f} dB, none {app['none']['psnr_outside']:.2f} dB,
 frame (mean-code fallback) {app['frame']['psnr_outside']:.2f} dB (all test frames: {app['histogram']['psnr_all']:.2f} /
 {app['none']['psnr_all']:.2f} / {app['frame']['psnr_all']:.2f}).
 
-Pose recovery ({pr['n']} test poses, 10 cm / 5 deg, Adam {pr['steps']} steps on 60x80 renders, {pr['seconds']} s):
+Pose recovery ({pr['n']} test poses, 10 cm / 5 deg, Adam {pr['steps']} steps on 60x80 renders, rotation about
+{'the median rendered depth' if pr['pivot'] else 'the camera centre'}, lr {pr['lr_rot']} rad / {pr['lr_trans']} m,
+{pr['seconds']} s):
 median {pr['median_t_m_before'] * 100:.1f} cm / {pr['median_r_deg_before']:.2f} deg ->
 {pr['median_t_m_after'] * 100:.2f} cm / {pr['median_r_deg_after']:.2f} deg.
 """

@@ -12,6 +12,7 @@ from dfnet.geometry import (
     pose_errors,
     project_to_so3,
     quaternion_from_matrix,
+    pivot_update,
     se3_exp,
     so3_exp,
     to_homogeneous,
@@ -100,3 +101,20 @@ def test_se3_exp_matches_so3_and_small_angle():
     assert torch.allclose(se3_exp(xi)[0, :, 3], torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64))
     x = (1e-3 * torch.randn(3, 6, dtype=torch.float64)).requires_grad_()
     assert torch.autograd.gradcheck(se3_exp, (x,))
+
+
+def test_pivot_update_keeps_the_pivot_fixed_and_reduces_to_the_plain_update():
+    g = torch.Generator().manual_seed(1)
+    xi = 0.2 * torch.randn(4, 6, generator=g, dtype=torch.float64)
+    depth = torch.tensor([0.5, 1.0, 2.0, 3.0], dtype=torch.float64)
+    rot_only = torch.cat([xi[:, :3], torch.zeros(4, 3, dtype=torch.float64)], -1)
+    m = pivot_update(rot_only, depth)
+    pivot = torch.zeros(4, 3, 1, dtype=torch.float64)
+    pivot[:, 2, 0] = -depth
+    # a pure rotation about the pivot leaves the pivot where it was
+    assert torch.allclose(m[:, :, :3] @ pivot + m[:, :, 3:], pivot, atol=1e-12)
+    # depth 0: rotation about the centre, then the translation v, in camera axes
+    plain = pivot_update(xi, 0.0)
+    assert torch.allclose(plain[:, :, :3], so3_exp(xi[:, :3]), atol=1e-12)
+    assert torch.allclose(plain[:, :, 3], xi[:, 3:], atol=1e-12)
+    assert torch.autograd.gradcheck(lambda x: pivot_update(x, depth), (xi.clone().requires_grad_(),))

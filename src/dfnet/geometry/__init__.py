@@ -39,7 +39,7 @@ from dfnet.geometry.poses import (
 )
 from dfnet.geometry.rays import camera_rays, pixel_grid
 from dfnet.geometry.rvs import perturb_poses, rotation_about_world_axes
-from dfnet.geometry.se3 import se3_exp, so3_exp
+from dfnet.geometry.se3 import pivot_update, se3_exp, so3_exp
 
 __all__ = [
     "OPENGL_FROM_OPENCV",
@@ -50,6 +50,7 @@ __all__ = [
     "matrix_from_quaternion",
     "opencv_from_opengl",
     "perturb_poses",
+    "pivot_update",
     "pixel_grid",
     "pose12_from_matrix",
     "pose_errors",

@@ -41,3 +41,21 @@ def se3_exp(xi: Tensor) -> Tensor:
     eye = torch.eye(3, dtype=xi.dtype, device=xi.device).expand_as(k)
     jac = eye + b * k + c * (k @ k)
     return torch.cat([so3_exp(omega), (jac @ v.unsqueeze(-1))], dim=-1)
+
+
+def pivot_update(xi: Tensor, depth: Tensor | float) -> Tensor:
+    """Camera-frame update from ``xi = (omega, v)`` that rotates about a point on the optical axis.
+
+    The camera turns by ``so3_exp(omega)`` about the point ``p = (0, 0, -depth)`` (``depth`` metres in
+    front of the camera, OpenGL axes), then moves by ``v`` (camera axes, metres). Apply it on the right:
+    ``world_from_cam @ pivot_update(xi, d)``. With ``depth`` at the scene's depth the rotation part orbits
+    the scene point the camera looks at (it changes only the parallax) and the translation part shifts the
+    whole image, so the two are far less correlated in a photometric loss than a rotation about the camera
+    centre and a translation are. ``depth`` 0 gives the plain update ``[so3_exp(omega) | v]``.
+    Shape: (..., 6) and a scalar or (...) depth -> (..., 3, 4).
+    """
+    rot = so3_exp(xi[..., :3])
+    p = torch.zeros_like(xi[..., 3:])
+    p[..., 2] = -torch.as_tensor(depth, dtype=xi.dtype, device=xi.device)
+    t = p - (rot @ p.unsqueeze(-1)).squeeze(-1) + xi[..., 3:]
+    return torch.cat([rot, t.unsqueeze(-1)], dim=-1)
