@@ -7,7 +7,11 @@
 2. Appearance ``histogram`` vs ``none`` vs ``frame`` (grid field, same budget) on the test frames whose
    exposure (gain or gamma, from ``scene.json``) lies outside the training range.
 3. Pose recovery: 10 test poses perturbed by 10 cm / 5 deg, Adam 100 steps on the photometric error of
-   60x80 renders (histogram grid run); median errors before / after.
+   60x80 renders (histogram grid run); median errors before / after. The NeRF's own error sets the floor
+   (on the 5-minute run the recovered pose of 3 of the 10 frames has a lower loss than the true one:
+   median 2.14 cm / 0.50 deg), so the recorded result uses a longer run:
+   ``dfnet nerf train bench-out/nvs/scene --out bench-out/nvs/grid-20k --steps 20000`` (27 min on one
+   thread), then ``python -m bench.nvs --pose-recovery-only --pose-nerf bench-out/nvs/grid-20k``.
 
 Results go to ``docs/benchmarks.md`` (section ``nvs``) and ``docs/bench-nvs.json``.
 """
@@ -73,7 +77,7 @@ def exposure_outside(scene_dir: Path, names: tuple[str, ...]) -> list[bool]:
 
 
 def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot: float = 0.015,
-                  lr_trans: float = 0.03, pivot: bool = True, seed: int = 0) -> dict:
+                  lr_trans: float = 0.03, pivot: bool = True, static: bool = True, seed: int = 0) -> dict:
     """Perturb ``n`` test poses by exactly 10 cm and 5 deg (random directions, camera frame) and minimise the
     photometric MSE of 60x80 renders over a camera-frame update with Adam (cosine-decayed learning rates).
 
@@ -83,8 +87,11 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot
     Measured on the 5-min grid NeRF (medians of the 10 poses): centre, 0.03 for both, 6.29 cm / 0.99 deg;
     pivot 0.03 / 0.03: 3.01 cm / 0.68 deg (one pose drifts to 44 cm); pivot 0.02 / 0.02: 3.63 cm / 0.74 deg;
     pivot 0.01 / 0.03: 2.62 cm / 0.51 deg; pivot 0.01 / 0.05: 2.64 cm / 0.50 deg; pivot 0.015 / 0.03: 2.49 cm /
-    0.51 deg. Medians are the usual ones (the mean of the two middle values)."""
+    0.51 deg. ``static``: match the static colour only (NeRF-W's test-time render; the transient head models
+    per-training-image content, noise for a new view): 2.49 -> 2.14 cm / 0.50 deg at 0.015 / 0.03.
+    Medians are the usual ones (the mean of the two middle values)."""
     renderer = load_nerf(run)
+    renderer.transient_at_test = not static
     g = torch.Generator().manual_seed(seed)
     idx = torch.linspace(0, len(test) - 1, n).round().long().tolist()
     f = subset(test, idx)
@@ -118,12 +125,18 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot
     with torch.no_grad():
         final = compose(start, pivot_update(torch.cat([omega, v], -1), depth))
     t1, r1 = pose_errors(final, gt)
-    return {"n": n, "steps": steps, "lr_rot": lr_rot, "lr_trans": lr_trans, "pivot": pivot,
+    return {"n": n, "steps": steps, "lr_rot": lr_rot, "lr_trans": lr_trans, "pivot": pivot, "static": static,
+            "nerf": run.name, "nerf_budget": _budget(run),
             "seconds": round(time.perf_counter() - t_start, 1),
             "median_t_m_before": float(np.median(t0)), "median_r_deg_before": float(np.median(r0)),
             "median_t_m_after": float(np.median(t1)), "median_r_deg_after": float(np.median(r1)),
             "t_m_after": [round(float(v), 4) for v in t1], "r_deg_after": [round(float(v), 3) for v in r1],
             "pivot_depth_m": [round(float(d), 2) for d in depth]}
+
+
+def _budget(run: Path) -> str:
+    cfg = json.loads((run / "config.json").read_text())["config"]
+    return f"{cfg['steps']} steps" if cfg.get("steps") else f"{cfg['minutes']:g} min"
 
 
 def row(name: str, r: dict) -> str:
@@ -140,7 +153,9 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=Path("bench-out/nvs"))
     ap.add_argument("--mlp-test-frames", type=int, default=5, help="test frames rendered for the slow MLP")
     ap.add_argument("--pose-recovery-only", action="store_true",
-                    help="rerun only the pose recovery on WORK/field-grid and update the saved results")
+                    help="rerun only the pose recovery and update the saved results")
+    ap.add_argument("--pose-nerf", type=Path, default=None,
+                    help="NeRF-H run the pose recovery uses (default: WORK/field-grid, the 5-minute grid run)")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     scene_dir = a.scene or a.work / "scene"
@@ -149,7 +164,7 @@ def main() -> None:
 
         make_scene(scene_dir)
     if a.pose_recovery_only:
-        return pose_recovery_only(a.work, scene_dir)
+        return pose_recovery_only(a.pose_nerf or a.work / "field-grid", scene_dir)
     scene = load_scene(scene_dir)
     test = load_frames(scene, "test", (60, 80))
     load = os.getloadavg()[0]
@@ -188,18 +203,19 @@ def main() -> None:
                      "psnr_inside": sum(inside) / max(1, len(inside)), "psnr_all": ev["psnr"]}
         print(f"  appearance {kind}: {app[kind]}", flush=True)
     res["appearance"] = {"frames_outside": len(idx_out), "minutes": am, **app}
-    res["pose_recovery"] = pose_recovery(a.work / "field-grid", test)
+    res["pose_recovery"] = pose_recovery(a.pose_nerf or a.work / "field-grid", test)
     res["load_at_end"] = os.getloadavg()[0]
     print(json.dumps(res["pose_recovery"]), flush=True)
     write_results(res)
 
 
-def pose_recovery_only(work: Path, scene_dir: Path) -> None:
-    """Rerun only the pose-recovery part on the saved grid run and update the saved results."""
+def pose_recovery_only(nerf: Path, scene_dir: Path) -> None:
+    """Rerun only the pose-recovery part on a saved grid run and update the saved results."""
     res = json.loads((ROOT / "docs" / "bench-nvs.json").read_text())
     test = load_frames(load_scene(scene_dir), "test", (60, 80))
-    res["pose_recovery"] = pose_recovery(work / "field-grid", test)
+    res["pose_recovery"] = pose_recovery(nerf, test)
     res["pose_recovery"]["load"] = os.getloadavg()[0]
+    res["pose_recovery"]["command"] = f"python -m bench.nvs --pose-recovery-only --pose-nerf {nerf}"
     print(json.dumps(res["pose_recovery"]), flush=True)
     write_results(res)
 
@@ -209,6 +225,7 @@ def write_results(res: dict) -> None:
     n_out = res["appearance"]["frames_outside"]
     g, m = fields["grid"], fields["mlp"]
     pr = res["pose_recovery"]
+    command = f" (`{pr['command']}`)" if "command" in pr else ""
     md = f"""## NeRF-H: fields, appearance, pose recovery (`python -m bench.nvs --minutes {res['minutes']:g}`)
 
 Synthetic scene (`dfnet make-scene`, 120x160), NeRF trained and evaluated at 60x80; {res['machine']};
@@ -228,9 +245,12 @@ frame (mean-code fallback) {app['frame']['psnr_outside']:.2f} dB (all test frame
 
 Pose recovery ({pr['n']} test poses, 10 cm / 5 deg, Adam {pr['steps']} steps on 60x80 renders, rotation about
 {'the median rendered depth' if pr['pivot'] else 'the camera centre'}, lr {pr['lr_rot']} rad / {pr['lr_trans']} m,
+{'static colour' if pr.get('static') else 'static + transient colour'}, grid NeRF `{pr.get('nerf', 'field-grid')}`
+trained {pr.get('nerf_budget', '5 min')},
 {pr['seconds']} s):
 median {pr['median_t_m_before'] * 100:.1f} cm / {pr['median_r_deg_before']:.2f} deg ->
-{pr['median_t_m_after'] * 100:.2f} cm / {pr['median_r_deg_after']:.2f} deg.
+{pr['median_t_m_after'] * 100:.2f} cm / {pr['median_r_deg_after']:.2f} deg{command}.
+Per pose (cm): {', '.join(f"{v * 100:.1f}" for v in pr['t_m_after'])}.
 """
     write_section("nvs", md, res)
     print(md)
