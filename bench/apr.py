@@ -113,11 +113,13 @@ def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path,
 def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
     base = next((r for r in rows if r["variant"] == "baseline"), None)
     splits = load_scene(scene).splits
+    paths = "".join(f" --{k} {v}" for k, v in (("scene", args.scene), ("nerf", args.nerf), ("work", args.work))
+                    if v is not None and not (k == "work" and v == ROOT / "runs" / "bench-apr"))
     lines = [
         "## DFNet ablation (synthetic scene, CPU preset, equal time budget)",
         "",
         f"Command: `.venv/bin/python -m bench.apr --minutes {args.minutes} --threads {args.threads} --clock "
-        f"{args.clock}`{' --quick' if args.quick else ''}. Machine: {machine()}; torch threads {args.threads}; "
+        f"{args.clock}{' --quick' if args.quick else ''}{paths}`. Machine: {machine()}; torch threads {args.threads}; "
         f"{args.load_note}. Each row trains for the same {args.minutes} min of {args.clock} time (NeRF-H "
         f"rendering of pairs and "
         f"RVS views included) on the {len(splits['train'])}-frame training sequence (10% held out for "
