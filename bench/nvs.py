@@ -112,18 +112,21 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot
     v = torch.zeros(n, 3, requires_grad=True)
     lrs = (lr_rot, lr_trans)
     opt = torch.optim.Adam([{"params": [omega], "lr": lr_rot}, {"params": [v], "lr": lr_trans}])
+
+    def current_pose() -> torch.Tensor:
+        return compose(start, pivot_update(torch.cat([omega, v], -1), depth))
+
     t_start = time.perf_counter()
     for s in range(steps):
         for grp, base in zip(opt.param_groups, lrs, strict=True):
             grp["lr"] = base * 0.5 * (1 + math.cos(math.pi * s / steps))
-        pose = compose(start, pivot_update(torch.cat([omega, v], -1), depth))
-        img = renderer.render(pose, f.intrinsics, f.hw, f.histograms)
+        img = renderer.render(current_pose(), f.intrinsics, f.hw, f.histograms)
         loss = (img - f.images).square().mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
     with torch.no_grad():
-        final = compose(start, pivot_update(torch.cat([omega, v], -1), depth))
+        final = current_pose()
     t1, r1 = pose_errors(final, gt)
     return {"n": n, "steps": steps, "lr_rot": lr_rot, "lr_trans": lr_trans, "pivot": pivot, "static": static,
             "nerf": run.name, "nerf_budget": _budget(run),
@@ -158,13 +161,14 @@ def main() -> None:
                     help="NeRF-H run the pose recovery uses (default: WORK/field-grid, the 5-minute grid run)")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
+    pose_nerf = a.pose_nerf or a.work / "field-grid"
     scene_dir = a.scene or a.work / "scene"
     if not (scene_dir / "scene.json").is_file():
         from dfnet.data.synthetic import make_scene
 
         make_scene(scene_dir)
     if a.pose_recovery_only:
-        return pose_recovery_only(a.pose_nerf or a.work / "field-grid", scene_dir)
+        return pose_recovery_only(pose_nerf, scene_dir)
     scene = load_scene(scene_dir)
     test = load_frames(scene, "test", (60, 80))
     load = os.getloadavg()[0]
@@ -203,7 +207,7 @@ def main() -> None:
                      "psnr_inside": sum(inside) / max(1, len(inside)), "psnr_all": ev["psnr"]}
         print(f"  appearance {kind}: {app[kind]}", flush=True)
     res["appearance"] = {"frames_outside": len(idx_out), "minutes": am, **app}
-    res["pose_recovery"] = pose_recovery(a.pose_nerf or a.work / "field-grid", test)
+    res["pose_recovery"] = pose_recovery(pose_nerf, test)
     res["load_at_end"] = os.getloadavg()[0]
     print(json.dumps(res["pose_recovery"]), flush=True)
     write_results(res)
