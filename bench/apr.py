@@ -1,6 +1,7 @@
 """DFNet ablation on the synthetic scene at an equal time budget (paper table 4(b), fig. 6a).
 
-Run: ``.venv/bin/python -m bench.apr [--minutes 3] [--work runs/bench-apr] [--threads 1] [--clock process]``
+Run: ``.venv/bin/python -m bench.apr [--minutes 3] [--work runs/bench-apr] [--threads 1] [--clock process]
+[--seeds N]``
 (``--quick`` for a short smoke run). The synthetic scene and its NeRF-H are made in ``--work`` when absent (or pass
 ``--scene``/``--nerf``); every training run whose folder holds a finished ``metrics.json`` is reused, so an
 interrupted benchmark continues. Writes the ``apr`` section of docs/benchmarks.md and docs/bench-apr.json.
@@ -146,6 +147,28 @@ def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
     return "\n".join(lines)
 
 
+SEEDED = ("baseline", "dfnet (mining+rvs)")
+"""The rows rerun with more seeds (``--seeds``): the headline comparison."""
+
+
+def seeds_markdown(per_seed: list[dict]) -> str:
+    """Per-seed baseline and DFNet medians, and the ratio of their means over the seeds."""
+    lines = ["", f"Seeds (model initialisation, batch order, RVS draws), {len(per_seed)} of them; seed 0 is the "
+             "table above:", "", "| seed | baseline t / r | DFNet t / r | DFNet / baseline t / r |",
+             "|---|---|---|---|"]
+    for k, (b, d) in enumerate((r[SEEDED[0]], r[SEEDED[1]]) for r in per_seed):
+        lines.append(f"| {k} | {b['median_t_m']:.3f} m / {b['median_r_deg']:.2f}° | {d['median_t_m']:.3f} m / "
+                     f"{d['median_r_deg']:.2f}° | {d['median_t_m'] / b['median_t_m']:.2f} / "
+                     f"{d['median_r_deg'] / b['median_r_deg']:.2f} |")
+    mean = {v: {k: sum(r[v][k] for r in per_seed) / len(per_seed) for k in ("median_t_m", "median_r_deg")}
+            for v in SEEDED}
+    b, d = mean[SEEDED[0]], mean[SEEDED[1]]
+    lines.append(f"| mean | {b['median_t_m']:.3f} m / {b['median_r_deg']:.2f}° | {d['median_t_m']:.3f} m / "
+                 f"{d['median_r_deg']:.2f}° | **{d['median_t_m'] / b['median_t_m']:.2f} / "
+                 f"{d['median_r_deg'] / b['median_r_deg']:.2f}** |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=3.0, help="training budget per variant")
@@ -160,6 +183,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="0.25 min per variant, no EfficientNet rows")
     ap.add_argument("--load-note", default="machine shared with other jobs (timings pessimistic)")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="train the baseline and DFNet with this many seeds (0, 1, ...) and report their mean")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if args.quick:
@@ -171,10 +196,18 @@ def main() -> None:
     rows = [run_variant(n, {**VARIANTS[n], "budget_clock": args.clock}, scene, nerf, work, args.minutes)
             for n in names]
     md = markdown(rows, args, scene, nerf)
+    per_seed = []
+    if args.seeds > 1:
+        by_name = {r["variant"]: r for r in rows}
+        per_seed = [{n: by_name[n] for n in SEEDED}] + [
+            {n: run_variant(n, {**VARIANTS[n], "seed": k, "budget_clock": args.clock}, scene, nerf,
+                            work / f"seed{k}", args.minutes) for n in SEEDED} for k in range(1, args.seeds)]
+        md += "\n" + seeds_markdown(per_seed)
     print(md)
     if not args.no_write:
         write_section("apr", md, {"minutes": args.minutes, "threads": args.threads, "machine": machine(),
-                                  "scene": str(scene), "nerf": str(nerf), "rows": rows})
+                                  "scene": str(scene), "nerf": str(nerf), "rows": rows,
+                                  "seeds": per_seed})
 
 
 if __name__ == "__main__":

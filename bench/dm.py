@@ -146,13 +146,15 @@ def markdown(res: dict, cmd: str) -> str:
         if key in res["finetune"]:
             lines.append(_row(name, res["finetune"][key]["test"]))
     ref = res.get("refine", {})
+    if ref and "refine_command" in res:
+        lines += ["", f"Refinement tables rerun with `{res['refine_command']}` on the same runs."]
     for run_name, r in ref.items():
         lines += ["", f"### Test-time refinement of {run_name} ({r['n_frames']} test frames)", "",
                   f"Before: median {r['before']['median_t_m']:.3f} m / {r['before']['median_r_deg']:.2f}°.", "",
-                  "| lr_rot / lr_trans | N | median after | loss before -> after | ms / image |",
+                  "| update, lr_rot / lr_trans | N | median after | loss before -> after | ms / image |",
                   "|---|---|---|---|---|"]
         for x in r["runs"]:
-            lines.append(f"| {x['lr_rot']} / {x['lr_trans']} | {x['steps']} | {x['median_t_m']:.3f} m / "
+            lines.append(f"| {x['config']} | {x['steps']} | {x['median_t_m']:.3f} m / "
                          f"{x['median_r_deg']:.2f}° | {x['loss'][0]:.4f} -> {x['loss'][1]:.4f} | {x['ms_per_image']} |")
     c = res["curves"]
     lines += ["", "### L_dm against pose offset (paper fig. 5)", "", "![loss vs offset](dm_offset_curve.png)", "",
@@ -185,9 +187,17 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="tiny budgets (a smoke run, numbers meaningless)")
     ap.add_argument("--load-note", default="", help="note on machine load, printed with the results")
     ap.add_argument("--threads", type=int, help="torch threads (1 is much faster on a CPU shared with other jobs)")
+    ap.add_argument("--refine-only", action="store_true",
+                    help="rerun only the refinement tables on the runs of the saved results")
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
+    if a.refine_only:
+        res = json.loads((ROOT / "docs" / "bench-dm.json").read_text())
+        res["refine"] = refine_all(res, a.refine_frames)
+        res["refine_command"] = f"python -m bench.dm --refine-only --refine-frames {a.refine_frames}"
+        _save(res, a)
+        return
     if a.quick:
         a.minutes, a.nerf_minutes, a.dfnet_minutes, a.refine_frames = 0.2, 0.5, 0.3, 4
     work = a.work
@@ -233,19 +243,29 @@ def main() -> None:
         log(f"{name}: {res['finetune'][name]['test']}")
         _save(res, a)
 
-    lrs = {"rot 0.01 / trans 0.01": RefineConfig(lr_rot=0.01, lr_trans=0.01),
-           "rot 0.003 / trans 0.003": RefineConfig(lr_rot=0.003, lr_trans=0.003),
-           "rot 0.01 / trans 0.1 (NeFeS)": RefineConfig(lr_rot=0.01, lr_trans=0.1)}
-    res["refine"] = {"dfnet": refine_gains(dfnet, scene, a.refine_frames, (10, 30), lrs)}
-    if "feature" in res["finetune"]:
-        res["refine"]["dfnet_dm"] = refine_gains(Path(res["finetune"]["feature"]["run"]), scene, a.refine_frames,
-                                                 (10, 30), {"rot 0.01 / trans 0.01": lrs["rot 0.01 / trans 0.01"]})
+    res["refine"] = refine_all(res, a.refine_frames)
     _save(res, a)
     log("done")
 
 
+REFINE_CONFIGS = {"centre 0.01 / 0.01": RefineConfig(lr_rot=0.01, lr_trans=0.01, pivot=False),
+                  "pivot 0.01 / 0.03": RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True)}
+"""The refinement settings compared: the update about the camera centre at the earlier default rates, and
+the pivot update (rotation about the median rendered depth) at the rates that won on 10 frames (of
+centre 0.01 / 0.01, 0.003 / 0.003, 0.01 / 0.1 and pivot 0.01 / 0.01, 0.01 / 0.03, 0.003 / 0.03)."""
+
+
+def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50)) -> dict:
+    """Refinement of the DFNet run and of the feature DFNet_dm run, every setting of REFINE_CONFIGS."""
+    runs = {"dfnet": Path(res["runs"]["dfnet"])}
+    if "feature" in res["finetune"]:
+        runs["dfnet_dm"] = Path(res["finetune"]["feature"]["run"])
+    scene = Path(res["runs"]["scene"])
+    return {name: refine_gains(run, scene, n_frames, steps, REFINE_CONFIGS) for name, run in runs.items()}
+
+
 def _save(res: dict, a) -> None:
-    cmd = "python -m bench.dm" + (" --quick" if a.quick else f" --minutes {a.minutes}")
+    cmd = "python -m bench.dm" + (" --quick" if a.quick else f" --minutes {res['minutes']}")
     if "curves" in res and "dfnet" in res:
         write_section("dm", markdown(res, cmd), res)
 

@@ -104,10 +104,7 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot
     t0, r0 = pose_errors(start, gt)
     depth = torch.zeros(n)
     if pivot:
-        with torch.no_grad():
-            out = renderer.render_rays_nerf(renderer.normalization.nerf_from_apr(start), f.intrinsics, f.hw,
-                                            f.histograms)
-            depth = out.depth.reshape(n, -1).median(-1).values * renderer.normalization.metres_per_nerf_unit
+        depth = renderer.median_depth(start, f.intrinsics, f.hw, f.histograms)
     omega = torch.zeros(n, 3, requires_grad=True)
     v = torch.zeros(n, 3, requires_grad=True)
     lrs = (lr_rot, lr_trans)

@@ -11,7 +11,7 @@ def test_quick_demo_runs_every_stage_and_resumes(tmp_path, capsys):
     printed = capsys.readouterr().out
     state = json.loads((out / "state.json").read_text())
     assert [k for k, v in state.items() if v["status"] == "done"] == [
-        "scene", "nerf", "nerf_w", "baseline", "dfnet", "dfnet_dm", "eval", "report"]
+        "scene", "nerf", "apr", "dfnet_dm", "eval", "report"]
     evals = state["eval"]["result"]
     assert set(evals) == {"baseline", "dfnet", "dfnet+refine2", "dfnet_dm", "dfnet_dm+refine2"}
     for m in evals.values():
@@ -22,7 +22,7 @@ def test_quick_demo_runs_every_stage_and_resumes(tmp_path, capsys):
     # a second run finds every stage done and only prints the summary again
     assert main(["demo", "--out", str(out), "--quick", "--no-progress"]) == 0
     again = capsys.readouterr().out
-    assert again.count("skipped") == 8
+    assert again.count("skipped") == 6
 
 
 def test_done_stage_whose_output_vanished_runs_again(tmp_path):

@@ -39,6 +39,12 @@ class PlaneRenderer:
         rgb = texture(p[..., :2]) * self.gain
         return rgb.reshape(-1, h, w, 3).permute(0, 3, 1, 2)
 
+    @torch.no_grad()
+    def median_depth(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw, hist: Tensor) -> Tensor:
+        """Depth of the plane along each camera's optical axis (the median over pixels of a plane is close)."""
+        view = -world_from_cam_apr[:, :3, 2]  # OpenGL: the camera looks along its -z axis
+        return -world_from_cam_apr[:, 2, 3] / view[:, 2]
+
 
 @dataclass
 class FakeOutput:

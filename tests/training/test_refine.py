@@ -44,6 +44,15 @@ def test_refinement_recovers_perturbed_poses_on_a_textured_plane():
     assert ren.calls == 1 + 101
 
 
+def test_pivot_update_turns_about_the_plane_point_and_converges():
+    ren, gt, imgs, init = _scene()
+    cfg = RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True, matching=MatchingConfig(render_scale=0.5))
+    res = refine_poses(ConvFeatures().eval(), ren, imgs, init, K, HIST, 100, cfg)
+    t, r = pose_errors(res.world_from_cam_apr, gt)
+    assert (t < 0.02).all() and (r < 0.5).all(), (t, r)
+    assert ren.calls == 1 + 101  # the scene's images, then one render per step (the depth query is not one)
+
+
 def test_photometric_refinement_also_converges():
     ren, gt, imgs, init = _scene()
     cfg = RefineConfig(lr_rot=0.01, lr_trans=0.03, matching=MatchingConfig(matching="photometric", render_scale=0.5))

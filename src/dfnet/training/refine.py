@@ -1,8 +1,10 @@
 """Per-image test-time pose refinement by direct matching (the paper's "pose refiner" use of L_dm).
 
-Each query's pose is ``P = P0 @ exp(xi)`` with ``P0`` the SVD-projected prediction and ``xi = (omega, v)``
-a camera-frame twist (``dfnet.geometry.se3_exp``: rotation in radians about the camera centre, then
-translation in metres along the camera axes). ``xi`` starts at 0 and is optimised with Adam, with
+Each query's pose is ``P = P0 @ U(xi)`` with ``P0`` the SVD-projected prediction and ``xi = (omega, v)``
+a camera-frame update: ``dfnet.geometry.se3_exp`` (rotation in radians about the camera centre, then
+translation in metres along the camera axes), or with ``pivot`` ``dfnet.geometry.pivot_update`` (the
+rotation turns the camera about the point at the median rendered depth of the start pose, which
+decouples it from the sideways translation). ``xi`` starts at 0 and is optimised with Adam, with
 separate learning rates for the rotation and the translation part, on the same matching loss as
 DFNet_dm. Every image has its own twist, so a batch is refined independently (the loss is summed).
 
@@ -19,8 +21,9 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from dfnet.geometry import compose, project_to_so3, se3_exp
-from dfnet.training.matching import MatchingConfig, extract_features, matching_loss, render_for_matching
+from dfnet.data.images import scale_intrinsics
+from dfnet.geometry import compose, pivot_update, project_to_so3, se3_exp
+from dfnet.training.matching import MatchingConfig, extract_features, low_res_hw, matching_loss, render_for_matching
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +42,9 @@ class RefineConfig:
     """What the loss compares (the same as DFNet_dm's fine-tuning)."""
     keep_best: bool = True
     """Return the lowest-loss pose seen rather than the last one."""
+    pivot: bool = False
+    """Rotate about the median rendered depth of the start pose instead of the camera centre (needs a
+    renderer with ``median_depth``)."""
 
 
 @dataclass(frozen=True)
@@ -113,8 +119,16 @@ def refine_poses(
         best_loss = torch.full((b,), float("inf"), dtype=images.dtype, device=images.device)
         best_pose = base.clone()
         initial = None
+        depth = None
+        if config.pivot and steps > 0:
+            low = low_res_hw(hw, mc.render_scale)
+            depth = renderer.median_depth(base, scale_intrinsics(intrinsics, hw, low), low, hist).to(images.dtype)
+
+        def update(xi: Tensor) -> Tensor:
+            return se3_exp(xi) if depth is None else pivot_update(xi, depth)
+
         for step in range(steps + 1):
-            pose = compose(base, se3_exp(torch.cat([rot, trans], dim=-1)))
+            pose = compose(base, update(torch.cat([rot, trans], dim=-1)))
             with torch.set_grad_enabled(step < steps):
                 rendered = render_for_matching(renderer.render, pose, intrinsics, hw, hist, mc.render_scale, mc.clamp)
                 loss = matching_loss(model, images, rendered, mc, real_features=real_feats)

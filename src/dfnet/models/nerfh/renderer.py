@@ -87,6 +87,15 @@ class NerfRenderer:
             img = img.permute(0, 3, 1, 2)
         return img
 
+    @torch.no_grad()
+    def median_depth(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw: tuple[int, int],
+                     hist: Tensor) -> Tensor:
+        """Median rendered depth along the optical axis of each camera, in APR-frame units (metres).
+        Shape: (B, 3, 4), (B, 4) at ``hw``, (B, K) -> (B,)."""
+        out = self.render_rays_nerf(self.normalization.nerf_from_apr(world_from_cam_apr), intrinsics, hw, hist)
+        depth = out.depth.reshape(world_from_cam_apr.shape[0], -1).median(-1).values
+        return depth * self.normalization.metres_per_nerf_unit
+
 
 def load_nerf(run: str | Path, device: str | torch.device = "cpu") -> NerfRenderer:
     """Load ``RUN/model.pt`` (or ``RUN/checkpoint.pt`` when training has not finished) and

@@ -1,0 +1,20 @@
+"""Jobs side by side in spawned processes: results in order, the first error raised after all jobs end."""
+
+from functools import partial
+
+import pytest
+
+from dfnet.pipeline.parallel import run_side_by_side, side_by_side_possible
+
+
+def test_results_come_back_in_job_order():
+    assert run_side_by_side([partial(pow, 2, 10), partial(pow, 3, 2)]) == [1024, 9]
+
+
+def test_an_error_in_one_job_is_raised():
+    with pytest.raises(ValueError, match="invalid literal"):
+        run_side_by_side([partial(int, "12"), partial(int, "not a number")])
+
+
+def test_jobs_on_a_gpu_run_one_after_the_other():
+    assert not side_by_side_possible("cuda")
