@@ -33,18 +33,23 @@ class RefineConfig:
     """Test-time refinement settings."""
 
     lr_rot: float = 0.01
-    """Adam learning rate of the rotation part of the twist (radians); NeFeS used 0.01."""
-    lr_trans: float = 0.01
-    """Adam learning rate of the translation part (APR-frame metres). NeFeS used 0.1; on the synthetic room
-    (``bench/dm.py``) 0.1 moved the translation faster at N = 10 but drifted by N = 30, 0.003 barely moved,
-    0.01 gave the steadiest rotation gain, so 0.01 is the default."""
+    """Adam learning rate of the rotation part of the update (radians); NeFeS used 0.01."""
+    lr_trans: float = 0.03
+    """Adam learning rate of the translation part (APR-frame metres). NeFeS used 0.1. Measured on the synthetic
+    room (``bench/dm.py``, 10 test frames): about the camera centre, 0.1 moved the translation faster at N = 10
+    but drifted by N = 30 and 0.003 barely moved; with the pivot update, 0.03 beat 0.01 (DFNet_dm, N = 30:
+    0.236 m / 3.28 deg against 0.271 / 3.86 from 0.351 / 6.52)."""
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     """What the loss compares (the same as DFNet_dm's fine-tuning)."""
     keep_best: bool = True
     """Return the lowest-loss pose seen rather than the last one."""
-    pivot: bool = False
+    pivot: bool = True
     """Rotate about the median rendered depth of the start pose instead of the camera centre (needs a
-    renderer with ``median_depth``)."""
+    renderer with ``median_depth``; others turn about the centre). Measured with
+    ``python -m bench.dm --refine-only --refine-frames 20``: from DFNet_dm, N = 50, 0.341 m / 5.42 deg ->
+    0.206 / 2.42 with the pivot against 0.304 / 3.42 about the centre (0.01 / 0.01); from DFNet the two end
+    alike (0.347 / 4.86 against 0.353 / 5.40), and the pivot
+    reaches the lower matching loss in every setting."""
 
 
 @dataclass(frozen=True)
@@ -120,7 +125,7 @@ def refine_poses(
         best_pose = base.clone()
         initial = None
         depth = None
-        if config.pivot and steps > 0:
+        if config.pivot and steps > 0 and hasattr(renderer, "median_depth"):
             low = low_res_hw(hw, mc.render_scale)
             depth = renderer.median_depth(base, scale_intrinsics(intrinsics, hw, low), low, hist).to(images.dtype)
 
