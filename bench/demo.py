@@ -18,6 +18,7 @@ from dfnet.pipeline.demo import DEMO_PRESETS, run_demo, summary_table
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="demo-out")
+    p.add_argument("--note", default="", help="how the demo folder was made, printed with the results")
     a = p.parse_args(argv)
     res = run_demo(a.out, DEMO_PRESETS["full"], progress=False)
     state = json.loads((res.out / "state.json").read_text())
@@ -26,7 +27,7 @@ def main(argv=None) -> None:
     cfg = DEMO_PRESETS["full"]
     md = (f"## Full demo (`make demo`, i.e. `dfnet demo`)\nMachine: {machine()} "
           f"(OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}). Pipeline time {total:.0f} s "
-          f"({times}).\n\nSettings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min; baseline and "
+          f"({times}).{(' ' + a.note) if a.note else ''}\n\nSettings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min; baseline and "
           f"DFNet {cfg.apr_minutes:g} min each, side by side on one core each (with the frame-code NeRF-W, "
           f"{cfg.nerfw_minutes:g} min, beside them); DFNet_dm {cfg.finetune_minutes:g} min; refinement "
           f"{cfg.refine_steps} steps.\n\nTest sequence of the synthetic room (100 frames):\n\n"

@@ -187,6 +187,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="tiny budgets (a smoke run, numbers meaningless)")
     ap.add_argument("--load-note", default="", help="note on machine load, printed with the results")
     ap.add_argument("--threads", type=int, help="torch threads (1 is much faster on a CPU shared with other jobs)")
+    ap.add_argument("--refine-steps", type=int, nargs="+", default=[10, 30, 50], help="refinement step counts N")
     ap.add_argument("--refine-only", action="store_true",
                     help="rerun only the refinement tables on the runs of the saved results")
     a = ap.parse_args()
@@ -194,8 +195,9 @@ def main() -> None:
         torch.set_num_threads(a.threads)
     if a.refine_only:
         res = json.loads((ROOT / "docs" / "bench-dm.json").read_text())
-        res["refine"] = refine_all(res, a.refine_frames)
-        res["refine_command"] = f"python -m bench.dm --refine-only --refine-frames {a.refine_frames}"
+        res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps))
+        res["refine_command"] = (f"python -m bench.dm --refine-only --refine-frames {a.refine_frames} "
+                                 f"--refine-steps {' '.join(map(str, a.refine_steps))}")
         _save(res, a)
         return
     if a.quick:
@@ -243,7 +245,7 @@ def main() -> None:
         log(f"{name}: {res['finetune'][name]['test']}")
         _save(res, a)
 
-    res["refine"] = refine_all(res, a.refine_frames)
+    res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps))
     _save(res, a)
     log("done")
 
