@@ -27,7 +27,8 @@ def main(argv=None) -> None:
     cfg = DEMO_PRESETS["full"]
     md = (f"## Full demo (`make demo`, i.e. `dfnet demo`)\nMachine: {machine()} "
           f"(OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}). Pipeline time {total:.0f} s "
-          f"({times}).{(' ' + a.note) if a.note else ''}\n\nSettings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min; baseline and "
+          f"({times}).{(' ' + a.note) if a.note else ''}\n\n"
+          f"Settings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min; baseline and "
           f"DFNet {cfg.apr_minutes:g} min each, side by side on one core each (with the frame-code NeRF-W, "
           f"{cfg.nerfw_minutes:g} min, beside them); DFNet_dm {cfg.finetune_minutes:g} min; refinement "
           f"{cfg.refine_steps} steps.\n\nTest sequence of the synthetic room (100 frames):\n\n"
