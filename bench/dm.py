@@ -147,7 +147,8 @@ def markdown(res: dict, cmd: str) -> str:
             lines.append(_row(name, res["finetune"][key]["test"]))
     ref = res.get("refine", {})
     if ref and "refine_command" in res:
-        lines += ["", f"Refinement tables rerun with `{res['refine_command']}` on the same runs."]
+        note = f" {res['refine_load_note']}" if res.get("refine_load_note") else ""
+        lines += ["", f"Refinement tables rerun with `{res['refine_command']}` on the same runs.{note}"]
     for run_name, r in ref.items():
         lines += ["", f"### Test-time refinement of {run_name} ({r['n_frames']} test frames)", "",
                   f"Before: median {r['before']['median_t_m']:.3f} m / {r['before']['median_r_deg']:.2f}°.", "",
@@ -196,6 +197,7 @@ def main() -> None:
     if a.refine_only:
         res = json.loads((ROOT / "docs" / "bench-dm.json").read_text())
         res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps))
+        res["refine_load_note"] = a.load_note
         res["refine_command"] = (f"python -m bench.dm --refine-only --refine-frames {a.refine_frames} "
                                  f"--refine-steps {' '.join(map(str, a.refine_steps))}")
         _save(res, a)

@@ -46,9 +46,9 @@ class RefineConfig:
     pivot: bool = True
     """Rotate about the median rendered depth of the start pose instead of the camera centre (needs a
     renderer with ``median_depth``; others turn about the centre). Measured with
-    ``python -m bench.dm --refine-only --refine-frames 20``: from DFNet_dm, N = 50, 0.341 m / 5.42 deg ->
-    0.206 / 2.42 with the pivot against 0.304 / 3.42 about the centre (0.01 / 0.01); from DFNet the two end
-    alike (0.347 / 4.86 against 0.353 / 5.40), and the pivot
+    ``python -m bench.dm --refine-only --refine-frames 50 --refine-steps 10 50`` (median of 50 test frames,
+    N = 50): from DFNet_dm 0.337 m / 7.27 deg -> 0.232 / 5.32 with the pivot against 0.298 / 6.03 about the
+    centre (0.01 / 0.01); from DFNet 0.334 / 7.16 -> 0.280 / 6.93 against 0.287 / 5.92. The pivot
     reaches the lower matching loss in every setting."""
 
 
