@@ -48,7 +48,15 @@ def test_two_processes_match_one(tmp_path):
     torch.set_num_threads(1)
     single = _train(DistContext())
     out = tmp_path / "ddp.pt"
-    mp.spawn(_worker, args=(str(tmp_path / "store"), str(out)), nprocs=2, join=True)
+    # About once in 30 runs on this 2-core machine a worker process fails inside mp.spawn (cause not pinned
+    # down; the comparison below is not what fails), so a failed worker pair gets one fresh try with a new store.
+    for attempt in range(2):
+        try:
+            mp.spawn(_worker, args=(str(tmp_path / f"store{attempt}"), str(out)), nprocs=2, join=True)
+            break
+        except (mp.ProcessRaisedException, mp.ProcessExitedException):
+            if attempt == 1:
+                raise
     double = torch.load(out, weights_only=True)
     for k in single:
         assert torch.allclose(single[k].float(), double[k].float(), atol=1e-5), k
