@@ -20,11 +20,11 @@ def main(argv=None) -> None:
     p.add_argument("--out", default="demo-out")
     p.add_argument("--note", default="", help="how the demo folder was made, printed with the results")
     a = p.parse_args(argv)
-    res = run_demo(a.out, DEMO_PRESETS["full"], progress=False)
+    cfg = DEMO_PRESETS["full"]
+    res = run_demo(a.out, cfg, progress=False)
     state = json.loads((res.out / "state.json").read_text())
     times = ", ".join(f"{k} {v['seconds']:.0f} s" for k, v in state.items())
     total = sum(v["seconds"] for v in state.values())
-    cfg = DEMO_PRESETS["full"]
     md = (f"## Full demo (`make demo`, i.e. `dfnet demo`)\nMachine: {machine()} "
           f"(OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}). Pipeline time {total:.0f} s "
           f"({times}).{(' ' + a.note) if a.note else ''}\n\n"

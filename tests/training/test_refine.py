@@ -31,7 +31,7 @@ def test_refinement_recovers_perturbed_poses_on_a_textured_plane():
     t0, r0 = pose_errors(init, gt)
     assert (t0 > 0.1).all() and (r0 > 3.0).all()
     model = ConvFeatures().train()
-    cfg = RefineConfig(lr_rot=0.01, lr_trans=0.03, matching=MatchingConfig(render_scale=0.5))
+    cfg = RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=False, matching=MatchingConfig(render_scale=0.5))
     res = refine_poses(model, ren, imgs, init, K, HIST, 100, cfg)
     t, r = pose_errors(res.world_from_cam_apr, gt)
     assert (t < 0.02).all(), t
