@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -28,6 +30,7 @@ from dfnet.data.loading import load_scene
 from dfnet.data.normalization import Normalization
 from dfnet.evaluation.apr import evaluate_run
 from dfnet.models.dfnet import load_dfnet
+from dfnet.pipeline.parallel import run_side_by_side
 from dfnet.training.apr import train_dfnet
 from dfnet.training.apr_config import preset
 from dfnet.training.losses import map_distance, roll_batch
@@ -94,33 +97,77 @@ def feature_stats(run: Path, scene: Path, n: int = 32) -> dict:
     return {"feature_spread": spread, "d_pos": d_pos, "d_neg": d_neg, "d_neg_over_d_pos": d_neg / max(d_pos, 1e-12)}
 
 
-def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path, minutes: float) -> dict:
-    out = work / slug(name)
-    if not (out / "metrics.json").is_file():
-        cfg = preset("synthetic", minutes=minutes, **overrides)
-        log(f"training {name!r} for {minutes} min -> {out}")
-        train_dfnet(scene, nerf, out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False)
+def _train(scene: Path, nerf: Path, out: Path, cfg) -> None:
+    train_dfnet(scene, nerf, out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False)
+
+
+def start_from_shorter(out: Path, shorter: Path) -> None:
+    """Start ``out`` from a finished run of the same variant with a smaller budget. The budget only decides
+    when a run stops (schedules and early stopping count epochs), and a resume is exact, so continuing the
+    shorter run gives the run a from-scratch training with the larger budget would give. A run that
+    stopped early, not on its budget, is already final."""
+    if out.exists() or not (shorter / "metrics.json").is_file():
+        return
+    shutil.copytree(shorter, out)
+    if json.loads((out / "metrics.json").read_text())["stop_reason"] == "time budget":
+        (out / "metrics.json").unlink()
+
+
+def train_pending(jobs: list[tuple[Path, dict]], scene: Path, nerf: Path, minutes: float, workers: int) -> None:
+    """Train every ``(run folder, overrides)`` without a finished ``metrics.json``, ``workers`` side by side
+    (one process and one torch thread each)."""
+    todo = [(out, preset("synthetic", minutes=minutes, **ov)) for out, ov in jobs
+            if not (out / "metrics.json").is_file()]
+    for out, _ in todo:
+        log(f"training {out.name} for {minutes} min -> {out}")
+    if workers > 1 and len(todo) > 1:
+        run_side_by_side([partial(_train, scene, nerf, out, cfg) for out, cfg in todo], threads=1, workers=workers)
+    else:
+        for out, cfg in todo:
+            _train(scene, nerf, out, cfg)
+
+
+def result(name: str, overrides: dict, out: Path, scene: Path) -> dict:
     m = json.loads((out / "metrics.json").read_text())
     ev = evaluate_run(out, "test", device="cpu")
     res = {"variant": name, "run": str(out), **overrides, "median_t_m": ev["median_t_m"],
            "median_r_deg": ev["median_r_deg"], "mean_t_m": ev["mean_t_m"], "mean_r_deg": ev["mean_r_deg"],
            "acc": ev["acc"], "ms_per_image": ev["ms_per_image"], "epochs": m["epochs"], "steps": m["steps"],
            "train_s": m["elapsed_s"], "render_s": m["render_s"], "best_epoch": m["best_epoch"],
-           **feature_stats(out, scene)}
+           "stop_reason": m["stop_reason"], **feature_stats(out, scene)}
     log(f"{name}: {res['median_t_m']:.3f} m / {res['median_r_deg']:.2f} deg ({m['epochs']} epochs, {m['steps']} steps)")
     return res
+
+
+def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path, minutes: float) -> dict:
+    """Train one variant in ``work`` (unless finished) and return its test result."""
+    out = work / slug(name)
+    train_pending([(out, overrides)], scene, nerf, minutes, workers=1)
+    return result(name, overrides, out, scene)
+
+
+def command(args) -> str:
+    """The command line that reproduces a benchmark run (the options that differ from their defaults)."""
+    parts = [f".venv/bin/python -m bench.apr --minutes {args.minutes} --threads {args.threads} --clock {args.clock}"]
+    parts += ["--quick"] * args.quick
+    parts += [f"--{k} {v}" for k, v in (("scene", args.scene), ("nerf", args.nerf), ("work", args.work))
+              if v is not None and not (k == "work" and v == ROOT / "runs" / "bench-apr")]
+    if args.only:
+        parts.append("--only " + " ".join(f'"{n}"' if " " in n else n for n in args.only))
+    parts += [f"--{k.replace('_', '-')} {v:g}" if isinstance(v, float) else f"--{k.replace('_', '-')} {v}"
+              for k, v in (("seeds", args.seeds), ("extend_from", args.extend_from), ("parallel", args.parallel),
+                           ("section", args.section)) if v not in (None, 1, "apr")]
+    return " ".join(parts)
 
 
 def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
     base = next((r for r in rows if r["variant"] == "baseline"), None)
     splits = load_scene(scene).splits
-    paths = "".join(f" --{k} {v}" for k, v in (("scene", args.scene), ("nerf", args.nerf), ("work", args.work))
-                    if v is not None and not (k == "work" and v == ROOT / "runs" / "bench-apr"))
     lines = [
-        "## DFNet ablation (synthetic scene, CPU preset, equal time budget)",
+        f"## DFNet {'ablation' if len(rows) > len(SEEDED) else 'against the PoseNet-style baseline'} (synthetic "
+        f"scene, CPU preset, equal {args.minutes:g}-minute budget)",
         "",
-        f"Command: `.venv/bin/python -m bench.apr --minutes {args.minutes} --threads {args.threads} --clock "
-        f"{args.clock}{' --quick' if args.quick else ''}{paths}`. Machine: {machine()}; torch threads {args.threads}; "
+        f"Command: `{command(args)}`. Machine: {machine()}; torch threads {args.threads}; "
         f"{args.load_note}. Each row trains for the same {args.minutes} min of {args.clock} time (NeRF-H "
         f"rendering of pairs and "
         f"RVS views included) on the {len(splits['train'])}-frame training sequence (10% held out for "
@@ -166,6 +213,13 @@ def seeds_markdown(per_seed: list[dict]) -> str:
     lines.append(f"| mean | {b['median_t_m']:.3f} m / {b['median_r_deg']:.2f}° | {d['median_t_m']:.3f} m / "
                  f"{d['median_r_deg']:.2f}° | **{d['median_t_m'] / b['median_t_m']:.2f} / "
                  f"{d['median_r_deg'] / b['median_r_deg']:.2f}** |")
+    lines.append("")
+    for v in SEEDED:
+        runs = [r[v] for r in per_seed]
+        early = [f"{r['train_s']:.0f} s" for r in runs if r.get("stop_reason") == "early stop"]
+        lines.append(f"- {v}: {len(early)} of {len(runs)} runs stopped early (validation loss not better for the "
+                     f"preset's patience){', after ' + ', '.join(early) if early else ''}; the others used the "
+                     "whole budget.")
     return "\n".join(lines)
 
 
@@ -185,6 +239,12 @@ def main() -> None:
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/")
     ap.add_argument("--seeds", type=int, default=1,
                     help="train the baseline and DFNet with this many seeds (0, 1, ...) and report their mean")
+    ap.add_argument("--parallel", type=int, default=1,
+                    help="train this many runs side by side, one process and one torch thread each")
+    ap.add_argument("--extend-from", type=float, default=None, metavar="MINUTES",
+                    help="start each run from the finished run of the same variant and seed with this smaller "
+                         "budget (in --work), instead of from scratch; gives the same result, in less time")
+    ap.add_argument("--section", default="apr", help="docs/benchmarks.md section to write")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if args.quick:
@@ -193,19 +253,27 @@ def main() -> None:
     scene, nerf = ensure_scene_and_nerf(args.work, args.scene, args.nerf, args.nerf_steps)
     names = args.only or [n for n in VARIANTS if not (args.quick and "efficientnet" in n)]
     work = args.work / f"{args.minutes:g}min"
-    rows = [run_variant(n, {**VARIANTS[n], "budget_clock": args.clock}, scene, nerf, work, args.minutes)
-            for n in names]
+    jobs = [(n, {**VARIANTS[n], "budget_clock": args.clock}, work / slug(n)) for n in names]
+    if args.seeds > 1:
+        jobs += [(n, {**VARIANTS[n], "seed": k, "budget_clock": args.clock}, work / f"seed{k}" / slug(n))
+                 for k in range(1, args.seeds) for n in SEEDED]
+    if args.extend_from is not None:
+        for _, _, out in jobs:
+            start_from_shorter(out, args.work / f"{args.extend_from:g}min" / out.relative_to(work))
+    train_pending([(out, ov) for _, ov, out in jobs], scene, nerf, args.minutes, args.parallel)
+    results = [result(n, ov, out, scene) for n, ov, out in jobs]
+    rows = results[:len(names)]
     md = markdown(rows, args, scene, nerf)
     per_seed = []
     if args.seeds > 1:
         by_name = {r["variant"]: r for r in rows}
-        per_seed = [{n: by_name[n] for n in SEEDED}] + [
-            {n: run_variant(n, {**VARIANTS[n], "seed": k, "budget_clock": args.clock}, scene, nerf,
-                            work / f"seed{k}", args.minutes) for n in SEEDED} for k in range(1, args.seeds)]
+        extra = iter(results[len(names):])
+        per_seed = [{n: by_name[n] for n in SEEDED}] + [{n: next(extra) for n in SEEDED}
+                                                         for _ in range(1, args.seeds)]
         md += "\n" + seeds_markdown(per_seed)
     print(md)
     if not args.no_write:
-        write_section("apr", md, {"minutes": args.minutes, "threads": args.threads, "machine": machine(),
+        write_section(args.section, md, {"minutes": args.minutes, "threads": args.threads, "machine": machine(),
                                   "scene": str(scene), "nerf": str(nerf), "rows": rows,
                                   "seeds": per_seed})
 

@@ -20,6 +20,7 @@ import argparse
 import dataclasses
 import json
 import time
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -31,6 +32,7 @@ from dfnet.data.loading import load_scene
 from dfnet.evaluation.localize import RunLocalizer
 from dfnet.evaluation.metrics import summarize_errors
 from dfnet.geometry import pose_errors
+from dfnet.pipeline.parallel import run_side_by_side
 from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
 from dfnet.training.refine import RefineConfig
 
@@ -81,14 +83,12 @@ def errors_on(run: Path, scene: Path, split: str) -> dict:
     return {k: s[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "n")}
 
 
-def run_finetune(name: str, dfnet: Path, nerf: Path, scene: Path, work: Path, cfg: FinetuneConfig) -> dict:
-    out = work / f"dm-{name}"
-    if not (out / "metrics.json").exists():
-        log(f"fine-tuning {name}")
-        if out.exists():
-            finetune(dfnet, nerf, scene, out, cfg, resume=(out / "checkpoint.pt").exists())
-        else:
-            finetune(dfnet, nerf, scene, out, cfg)
+def _finetune(dfnet: Path, nerf: Path, scene: Path, out: Path, cfg: FinetuneConfig) -> None:
+    log(f"fine-tuning {out.name}")
+    finetune(dfnet, nerf, scene, out, cfg, resume=(out / "checkpoint.pt").exists())
+
+
+def finetune_result(out: Path, scene: Path) -> dict:
     m = json.loads((out / "metrics.json").read_text())
     return {"run": str(out), "steps": m["steps"], "holdout_loss": [m["initial_holdout_loss"], m["best_holdout_loss"]],
             "best_step": m["best_step"], "test": errors_on(out, scene, "test"),
@@ -129,7 +129,7 @@ def markdown(res: dict, cmd: str) -> str:
     lines = ["## Direct feature matching (DFNet_dm, refinement, L_dm vs offset)", "",
              f"Command: `{cmd}`. Machine: {res['machine']}. Synthetic scene, CPU preset, clean protocol "
              f"(unlabeled = the scene's third sequence; test never trained on). Fine-tuning budget "
-             f"{res['minutes']} min each. {res.get('load_note', '')}", "",
+             f"{res['minutes']} min of {res.get('clock', 'wall')} time each. {res.get('load_note', '')}", "",
              "### Table 4(b)-style ablation (test sequence; median and mean)", "",
              "| method | median | mean |", "|---|---|---|"]
     lines.append(_row("DFNet", res["dfnet"]["test"]))
@@ -189,6 +189,10 @@ def main() -> None:
     ap.add_argument("--load-note", default="", help="note on machine load, printed with the results")
     ap.add_argument("--threads", type=int, help="torch threads (1 is much faster on a CPU shared with other jobs)")
     ap.add_argument("--refine-steps", type=int, nargs="+", default=[10, 30, 50], help="refinement step counts N")
+    ap.add_argument("--clock", choices=["wall", "process"], default="wall",
+                    help="fine-tuning budget clock: wall time, or process CPU time (fair on a shared machine)")
+    ap.add_argument("--parallel", type=int, default=1,
+                    help="fine-tune this many variants side by side, one process and one torch thread each")
     ap.add_argument("--refine-only", action="store_true",
                     help="rerun only the refinement tables on the runs of the saved results")
     a = ap.parse_args()
@@ -196,7 +200,7 @@ def main() -> None:
         torch.set_num_threads(a.threads)
     if a.refine_only:
         res = json.loads((ROOT / "docs" / "bench-dm.json").read_text())
-        res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps))
+        res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps), a.parallel)
         res["refine_load_note"] = a.load_note
         res["refine_command"] = (f"python -m bench.dm --refine-only --refine-frames {a.refine_frames} "
                                  f"--refine-steps {' '.join(map(str, a.refine_steps))}")
@@ -210,8 +214,8 @@ def main() -> None:
     scene = a.scene or ensure_scene(work, a.quick)
     nerf = a.nerf or ensure_nerf(scene, work / "nerf-h", "histogram", a.nerf_minutes)
     dfnet = a.dfnet or ensure_dfnet(scene, nerf, work / "dfnet", a.dfnet_minutes)
-    res: dict = {"machine": machine(), "minutes": a.minutes, "load_note": a.load_note, "ablation_names": ABLATION,
-                 "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
+    res: dict = {"machine": machine(), "minutes": a.minutes, "clock": a.clock, "load_note": a.load_note,
+                 "ablation_names": ABLATION, "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
 
     log("loss-vs-offset curves")
     loc = RunLocalizer(dfnet, nerf_run=nerf)
@@ -229,7 +233,7 @@ def main() -> None:
     res["dfnet"] = {"test": errors_on(dfnet, scene, "test"), "unlabeled": errors_on(dfnet, scene, "unlabeled")}
     log(f"DFNet: {res['dfnet']}")
 
-    base = dataclasses.replace(PRESETS["cpu"], minutes=a.minutes)
+    base = dataclasses.replace(PRESETS["cpu"], minutes=a.minutes, budget_clock=a.clock)
     variants = {
         "feature": (nerf, base),
         "photometric": (nerf, dataclasses.replace(base, matching="photometric")),
@@ -239,15 +243,20 @@ def main() -> None:
     }
     if "nerfw" not in a.skip:
         variants["nerfw"] = (a.nerf_frame or ensure_nerf(scene, work / "nerf-w", "frame", a.nerf_minutes), base)
-    res["finetune"] = {}
-    for name, (nerf_run, cfg) in variants.items():
-        if name in a.skip:
-            continue
-        res["finetune"][name] = run_finetune(name, dfnet, nerf_run, scene, work, cfg)
-        log(f"{name}: {res['finetune'][name]['test']}")
-        _save(res, a)
+    names = [n for n in variants if n not in a.skip]
+    todo = [partial(_finetune, dfnet, variants[n][0], scene, work / f"dm-{n}", variants[n][1]) for n in names
+            if not (work / f"dm-{n}" / "metrics.json").exists()]
+    if a.parallel > 1 and len(todo) > 1:
+        run_side_by_side(todo, threads=1, workers=a.parallel)
+    else:
+        for job in todo:
+            job()
+    res["finetune"] = {n: finetune_result(work / f"dm-{n}", scene) for n in names}
+    for n in names:
+        log(f"{n}: {res['finetune'][n]['test']}")
+    _save(res, a)
 
-    res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps))
+    res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps), a.parallel)
     _save(res, a)
     log("done")
 
@@ -259,17 +268,21 @@ the pivot update (rotation about the median rendered depth) at the rates that wo
 centre 0.01 / 0.01, 0.003 / 0.003, 0.01 / 0.1 and pivot 0.01 / 0.01, 0.01 / 0.03, 0.003 / 0.03)."""
 
 
-def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50)) -> dict:
-    """Refinement of the DFNet run and of the feature DFNet_dm run, every setting of REFINE_CONFIGS."""
+def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50), parallel: int = 1) -> dict:
+    """Refinement of the DFNet run and of the feature DFNet_dm run, every setting of REFINE_CONFIGS
+    (``parallel`` > 1: the runs side by side, one thread each)."""
     runs = {"dfnet": Path(res["runs"]["dfnet"])}
     if "feature" in res["finetune"]:
         runs["dfnet_dm"] = Path(res["finetune"]["feature"]["run"])
     scene = Path(res["runs"]["scene"])
-    return {name: refine_gains(run, scene, n_frames, steps, REFINE_CONFIGS) for name, run in runs.items()}
+    jobs = [partial(refine_gains, run, scene, n_frames, steps, REFINE_CONFIGS) for run in runs.values()]
+    done = run_side_by_side(jobs, threads=1, workers=parallel) if parallel > 1 else [job() for job in jobs]
+    return dict(zip(runs, done, strict=True))
 
 
 def _save(res: dict, a) -> None:
-    cmd = "python -m bench.dm" + (" --quick" if a.quick else f" --minutes {res['minutes']}")
+    budget = f" --minutes {res['minutes']} --clock {res.get('clock', 'wall')}"
+    cmd = "python -m bench.dm" + (" --quick" if a.quick else budget)
     if "curves" in res and "dfnet" in res:
         write_section("dm", markdown(res, cmd), res)
 

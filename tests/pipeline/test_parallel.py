@@ -11,6 +11,10 @@ def test_results_come_back_in_job_order():
     assert run_side_by_side([partial(pow, 2, 10), partial(pow, 3, 2)]) == [1024, 9]
 
 
+def test_more_jobs_than_workers_all_run_in_order():
+    assert run_side_by_side([partial(pow, k, 2) for k in range(5)], workers=2) == [0, 1, 4, 9, 16]
+
+
 def test_an_error_in_one_job_is_raised():
     with pytest.raises(ValueError, match="invalid literal"):
         run_side_by_side([partial(int, "12"), partial(int, "not a number")])

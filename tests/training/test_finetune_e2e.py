@@ -113,3 +113,26 @@ def test_paper_protocol_subsamples_the_test_split(runs, tmp_path):
     # test frames 0, 2, 4 (every 2nd); positions 0 and 2 held out
     assert u["protocol"] == "paper" and u["split"] == "test" and u["n_train"] == 1 and u["n_holdout"] == 2
     assert json.loads((out / "metrics.json").read_text())["protocol"] == "paper"
+
+
+def test_process_clock_budget_ignores_time_spent_waiting(runs, tmp_path, monkeypatch):
+    """A process-time budget counts this process's CPU time: steps that sleep 0.2 s (as steps wait when
+    other jobs hold the cores) do not use it up, while the same wall-clock budget stops within 3 steps."""
+    import time
+
+    import dfnet.training.finetune as ft
+
+    data, dfnet_run, nerf_run = runs
+    real_step = ft.finetune_step
+
+    def slow_step(*a, **k):
+        time.sleep(0.2)
+        return real_step(*a, **k)
+
+    monkeypatch.setattr(ft, "finetune_step", slow_step)
+    steps = {}
+    for clock in ("wall", "process"):
+        cfg = dataclasses.replace(PRESETS["quick"], minutes=0.6 / 60, epochs=2, budget_clock=clock)
+        finetune(dfnet_run, nerf_run, data, tmp_path / clock, cfg)
+        steps[clock] = json.loads((tmp_path / clock / "metrics.json").read_text())["steps"]
+    assert steps["wall"] <= 3 and steps["process"] == 6  # 2 epochs of 3 frames

@@ -27,6 +27,8 @@ class FinetuneOptions:
     lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
     minutes: float | None = arg(None, help="training-time budget, minutes (counted across resumes)")
     epochs: int | None = arg(None, help="epoch budget (passes over the unlabeled frames)")
+    budget_clock: Literal["wall", "process"] | None = arg(
+        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)")
     resume: bool = arg(False, help="continue the run in --out from its checkpoint.pt")
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
     progress: bool = arg(True, help="show a progress bar")
@@ -38,7 +40,7 @@ def run_finetune(o: FinetuneOptions) -> int:
     from dfnet.training.finetune import PRESETS, finetune, with_budget
 
     cfg = PRESETS[o.preset]
-    overrides = {k: getattr(o, k) for k in ("matching", "cosine", "levels", "protocol", "lr")
+    overrides = {k: getattr(o, k) for k in ("matching", "cosine", "levels", "protocol", "lr", "budget_clock")
                  if getattr(o, k) is not None}
     cfg = with_budget(dataclasses.replace(cfg, **overrides), o.minutes, o.epochs)
     out = finetune(o.dfnet_run, o.nerf, o.unlabeled, o.out, cfg, resume=o.resume, device=o.device,

@@ -15,7 +15,6 @@ import dataclasses
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
 
 from dfnet.pipeline.parallel import run_side_by_side, side_by_side_possible
 from dfnet.pipeline.stages import Stage, run_stages
@@ -119,13 +118,17 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         return {"path": str(dm)}
 
     def evaluate(resume: bool) -> dict:
-        res: dict[str, Any] = {}
+        evals: dict[str, tuple[Path, int]] = {}  # label -> (run, refinement steps), in the table's order
         for label, run_dir in (("baseline", base), ("dfnet", dfn), ("dfnet_dm", dm)):
-            res[label] = _eval_keys(evaluate_run(run_dir, "test", device=device))
+            evals[label] = (run_dir, 0)
             if label != "baseline" and cfg.refine_steps > 0:
-                res[f"{label}+refine{cfg.refine_steps}"] = _eval_keys(
-                    evaluate_run(run_dir, "test", refine=cfg.refine_steps, device=device))
-        return res
+                evals[f"{label}+refine{cfg.refine_steps}"] = (run_dir, cfg.refine_steps)
+        slow_first = sorted(evals, key=lambda label: -evals[label][1])  # so that two workers finish together
+        jobs = [partial(evaluate_run, evals[label][0], "test", refine=evals[label][1], device=device)
+                for label in slow_first]
+        done = run_side_by_side(jobs, threads=1, workers=2) if side_by_side_possible(device) else [j() for j in jobs]
+        got = dict(zip(slow_first, done, strict=True))
+        return {label: _eval_keys(got[label]) for label in evals}
 
     def report(resume: bool) -> dict:
         runs = [base, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_minutes > 0 else [])

@@ -31,11 +31,12 @@ def side_by_side_possible(device: str | None) -> bool:
     return on_cpu and (os.cpu_count() or 1) >= 2
 
 
-def run_side_by_side(jobs: Sequence[Callable[[], Any]], threads: int = 1) -> list[Any]:
-    """Run ``jobs`` in parallel processes and return their results in order; the first error is raised
-    after every job has ended (so each trainer gets to write its checkpoint)."""
+def run_side_by_side(jobs: Sequence[Callable[[], Any]], threads: int = 1, workers: int | None = None) -> list[Any]:
+    """Run ``jobs`` in parallel processes (at most ``workers`` at a time; default all) and return their
+    results in order; the first error is raised after every job has ended (so each trainer gets to write
+    its checkpoint)."""
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=len(jobs), mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=min(len(jobs), workers or len(jobs)), mp_context=ctx) as pool:
         futures = [pool.submit(_call_with_threads, threads, job) for job in jobs]
         errors = [f.exception() for f in futures]
     for e in errors:

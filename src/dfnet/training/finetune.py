@@ -74,6 +74,9 @@ class FinetuneConfig:
     """Stop after this many passes over the unlabeled training frames (None: no epoch limit)."""
     minutes: float | None = None
     """Stop after this much training time, counted across resumes (None: no time limit)."""
+    budget_clock: Literal["wall", "process"] = "wall"
+    """Clock of ``minutes``: 'wall' (elapsed time) or 'process' (this process's CPU time: with one torch
+    thread, a budget that other jobs on a shared machine do not eat into)."""
     holdout_every: int = 4
     """Every k-th unlabeled frame is held out for checkpoint selection (never trained on)."""
     max_holdout: int = 12
@@ -324,7 +327,8 @@ def finetune(
     n = len(train_f)
     ckpt_timer = Every(config.checkpoint_seconds)
     bar = _progress_bar(progress and main, config, state)
-    t_start, elapsed0 = time.monotonic(), state["elapsed"]
+    now = time.process_time if config.budget_clock == "process" else time.monotonic
+    t_start, elapsed0 = now(), state["elapsed"]
     with StopRequest() as stop:
         while not _budget_done(config, state["epoch"], state["elapsed"]) and not stop.requested:
             if state["order"] is None or state["pos"] >= n:
@@ -340,7 +344,7 @@ def finetune(
             idx = torch.tensor(state["order"][state["pos"]:state["pos"] + config.batch_size], device=dev)
             state["pos"] += config.batch_size
             loss = finetune_step(model, extractor, renderer, train_f, idx, mc, opt, params, ctx)
-            state["elapsed"] = elapsed0 + time.monotonic() - t_start
+            state["elapsed"] = elapsed0 + now() - t_start
             if ctx.enabled:  # one clock and one stop decision for every rank
                 state["elapsed"] = float(all_reduce_sum(torch.tensor([state["elapsed"]], device=dev), ctx)[0]) / (
                     ctx.world_size)
