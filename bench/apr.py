@@ -217,9 +217,13 @@ def seeds_markdown(per_seed: list[dict]) -> str:
     for v in SEEDED:
         runs = [r[v] for r in per_seed]
         early = [f"{r['train_s']:.0f} s" for r in runs if r.get("stop_reason") == "early stop"]
-        lines.append(f"- {v}: {len(early)} of {len(runs)} runs stopped early (validation loss not better for the "
-                     f"preset's patience){', after ' + ', '.join(early) if early else ''}; the others used the "
-                     "whole budget.")
+        if not early:
+            lines.append(f"- {v}: every run used the whole budget.")
+            continue
+        which = "every run" if len(early) == len(runs) else f"{len(early)} of {len(runs)} runs"
+        rest = "" if len(early) == len(runs) else "; the others used the whole budget"
+        lines.append(f"- {v}: {which} stopped early (the validation loss no better for the preset's patience), "
+                     f"after {', '.join(early)}{rest}.")
     return "\n".join(lines)
 
 

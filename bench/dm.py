@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shlex
+import sys
 import time
 from functools import partial
 from pathlib import Path
@@ -165,11 +167,17 @@ def markdown(res: dict, cmd: str) -> str:
     return "\n".join(lines)
 
 
+TARGET_STEPS = 5
+"""Refinement steps that make each unlabeled frame's target pose in the refiner-as-teacher rows."""
+
 ABLATION = {
     "feature": "DFNet_dm: + DFM (NeRF-H), per_channel cosine, level F",
     "nerfw": "+ DFM (frame-code NeRF-W)",
     "photometric": "photometric + NeRF-H (Direct-PN+U style)",
     "per_pixel": "+ DFM (NeRF-H), per_pixel cosine",
+    "targets": f"refiner as teacher: regress toward {TARGET_STEPS}-step refined poses (feature, lr 1e-5)",
+    "targets-lr5e-5": f"refiner as teacher: regress toward {TARGET_STEPS}-step refined poses (feature, lr 5e-5)",
+    "targets-photometric": f"refiner as teacher, photometric: {TARGET_STEPS}-step refined poses",
 }
 
 
@@ -193,6 +201,8 @@ def main() -> None:
                     help="fine-tuning budget clock: wall time, or process CPU time (fair on a shared machine)")
     ap.add_argument("--parallel", type=int, default=1,
                     help="fine-tune this many variants side by side, one process and one torch thread each")
+    ap.add_argument("--keep-refine", action="store_true",
+                    help="reuse the refinement tables of docs/bench-dm.json when they are of the same DFNet run")
     ap.add_argument("--refine-only", action="store_true",
                     help="rerun only the refinement tables on the runs of the saved results")
     a = ap.parse_args()
@@ -204,7 +214,7 @@ def main() -> None:
         res["refine_load_note"] = a.load_note
         res["refine_command"] = (f"python -m bench.dm --refine-only --refine-frames {a.refine_frames} "
                                  f"--refine-steps {' '.join(map(str, a.refine_steps))}")
-        _save(res, a)
+        _save(res)
         return
     if a.quick:
         a.minutes, a.nerf_minutes, a.dfnet_minutes, a.refine_frames = 0.2, 0.5, 0.3, 4
@@ -215,7 +225,9 @@ def main() -> None:
     nerf = a.nerf or ensure_nerf(scene, work / "nerf-h", "histogram", a.nerf_minutes)
     dfnet = a.dfnet or ensure_dfnet(scene, nerf, work / "dfnet", a.dfnet_minutes)
     res: dict = {"machine": machine(), "minutes": a.minutes, "clock": a.clock, "load_note": a.load_note,
-                 "ablation_names": ABLATION, "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
+                 "ablation_names": ABLATION,
+                 "command": "python -m bench.dm " + " ".join(shlex.quote(x) for x in _argv_without_note(sys.argv[1:])),
+                 "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
 
     log("loss-vs-offset curves")
     loc = RunLocalizer(dfnet, nerf_run=nerf)
@@ -240,6 +252,8 @@ def main() -> None:
         "per_pixel": (nerf, dataclasses.replace(base, cosine="per_pixel")),
         "levels01": (nerf, dataclasses.replace(base, levels=(0, 1))),
         "levels012": (nerf, dataclasses.replace(base, levels=(0, 1, 2))),
+        "targets": (nerf, dataclasses.replace(base, target_refine_steps=TARGET_STEPS)),
+        "targets-lr5e-5": (nerf, dataclasses.replace(base, target_refine_steps=TARGET_STEPS, lr=5e-5)),
     }
     if "nerfw" not in a.skip:
         variants["nerfw"] = (a.nerf_frame or ensure_nerf(scene, work / "nerf-w", "frame", a.nerf_minutes), base)
@@ -254,10 +268,16 @@ def main() -> None:
     res["finetune"] = {n: finetune_result(work / f"dm-{n}", scene) for n in names}
     for n in names:
         log(f"{n}: {res['finetune'][n]['test']}")
-    _save(res, a)
+    _save(res)
 
-    res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps), a.parallel)
-    _save(res, a)
+    saved = ROOT / "docs" / "bench-dm.json"
+    prev = json.loads(saved.read_text()) if a.keep_refine and saved.exists() else {}
+    if "refine" in prev and prev["runs"]["dfnet"] == str(dfnet):
+        log("keeping the saved refinement tables (same DFNet run)")
+        res["refine"] = prev["refine"]
+    else:
+        res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps), a.parallel)
+    _save(res)
     log("done")
 
 
@@ -280,11 +300,22 @@ def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50), 
     return dict(zip(runs, done, strict=True))
 
 
-def _save(res: dict, a) -> None:
-    budget = f" --minutes {res['minutes']} --clock {res.get('clock', 'wall')}"
-    cmd = "python -m bench.dm" + (" --quick" if a.quick else budget)
+def _argv_without_note(argv: list[str]) -> list[str]:
+    """The command-line arguments without ``--load-note`` and its text (printed beside the command)."""
+    out, skip = [], False
+    for x in argv:
+        if skip:
+            skip = False
+        elif x == "--load-note":
+            skip = True
+        elif not x.startswith("--load-note="):
+            out.append(x)
+    return out
+
+
+def _save(res: dict) -> None:
     if "curves" in res and "dfnet" in res:
-        write_section("dm", markdown(res, cmd), res)
+        write_section("dm", markdown(res, res.get("command", f"python -m bench.dm --minutes {res['minutes']}")), res)
 
 
 if __name__ == "__main__":
