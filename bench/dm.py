@@ -167,17 +167,11 @@ def markdown(res: dict, cmd: str) -> str:
     return "\n".join(lines)
 
 
-TARGET_STEPS = 5
-"""Refinement steps that make each unlabeled frame's target pose in the refiner-as-teacher rows."""
-
 ABLATION = {
     "feature": "DFNet_dm: + DFM (NeRF-H), per_channel cosine, level F",
     "nerfw": "+ DFM (frame-code NeRF-W)",
     "photometric": "photometric + NeRF-H (Direct-PN+U style)",
     "per_pixel": "+ DFM (NeRF-H), per_pixel cosine",
-    "targets": f"refiner as teacher: regress toward {TARGET_STEPS}-step refined poses (feature, lr 1e-5)",
-    "targets-lr5e-5": f"refiner as teacher: regress toward {TARGET_STEPS}-step refined poses (feature, lr 5e-5)",
-    "targets-photometric": f"refiner as teacher, photometric: {TARGET_STEPS}-step refined poses",
 }
 
 
@@ -218,6 +212,8 @@ def main() -> None:
         return
     if a.quick:
         a.minutes, a.nerf_minutes, a.dfnet_minutes, a.refine_frames = 0.2, 0.5, 0.3, 4
+    saved = ROOT / "docs" / "bench-dm.json"
+    prev = json.loads(saved.read_text()) if a.keep_refine and saved.exists() else {}  # before it is rewritten
     work = a.work
     work.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(0)
@@ -252,8 +248,6 @@ def main() -> None:
         "per_pixel": (nerf, dataclasses.replace(base, cosine="per_pixel")),
         "levels01": (nerf, dataclasses.replace(base, levels=(0, 1))),
         "levels012": (nerf, dataclasses.replace(base, levels=(0, 1, 2))),
-        "targets": (nerf, dataclasses.replace(base, target_refine_steps=TARGET_STEPS)),
-        "targets-lr5e-5": (nerf, dataclasses.replace(base, target_refine_steps=TARGET_STEPS, lr=5e-5)),
     }
     if "nerfw" not in a.skip:
         variants["nerfw"] = (a.nerf_frame or ensure_nerf(scene, work / "nerf-w", "frame", a.nerf_minutes), base)
@@ -270,8 +264,6 @@ def main() -> None:
         log(f"{n}: {res['finetune'][n]['test']}")
     _save(res)
 
-    saved = ROOT / "docs" / "bench-dm.json"
-    prev = json.loads(saved.read_text()) if a.keep_refine and saved.exists() else {}
     if "refine" in prev and prev["runs"]["dfnet"] == str(dfnet):
         log("keeping the saved refinement tables (same DFNet run)")
         res["refine"] = prev["refine"]

@@ -5,17 +5,8 @@ import pytest
 import torch
 
 from dfnet.data.frames import Frames
-from dfnet.geometry import matrix_from_pose12, pose12_from_matrix
 from dfnet.models.dfnet import DFNetArch, build_dfnet
-from dfnet.training.finetune import (
-    FinetuneConfig,
-    finetune_step,
-    freeze,
-    freeze_batchnorm,
-    matching_config,
-    refined_target_loss,
-)
-from dfnet.training.refine import RefineConfig, orthonormal_pose, refine_poses
+from dfnet.training.finetune import FinetuneConfig, finetune_step, freeze, freeze_batchnorm, matching_config
 from dfnet.training.unlabeled import holdout_positions, parse_data_split
 from tests.training.dm_fakes import PlaneRenderer, look_down
 
@@ -75,30 +66,6 @@ def test_one_step_changes_only_the_regressor_and_keeps_bn_frozen(matching):
     # the frozen extractor is untouched and holds no gradients
     assert all(torch.equal(ext_before[k], v) for k, v in extractor.state_dict().items())
     assert all(p.grad is None for p in extractor.parameters())
-
-
-def test_refined_targets_regress_toward_the_poses_the_refiner_reaches():
-    frames, model = _frames(), _tiny_dfnet()
-    extractor = copy.deepcopy(model)
-    freeze(extractor)
-    model.train()
-    freeze_batchnorm(model)
-    mc = matching_config(FinetuneConfig(render_scale=0.5))
-    idx = torch.tensor([0, 1])
-    loss = refined_target_loss(model, extractor, PlaneRenderer(), frames, idx, mc, 3)
-    with torch.no_grad():  # the same target computed by hand
-        raw = model.predict_pose(frames.images)
-    target = refine_poses(extractor, PlaneRenderer(), frames.images, orthonormal_pose(matrix_from_pose12(raw)),
-                          frames.intrinsics, frames.histograms, 3, RefineConfig(matching=mc)).world_from_cam_apr
-    assert not torch.allclose(target, orthonormal_pose(matrix_from_pose12(raw)))  # the refiner moved the pose
-    expected = (raw - pose12_from_matrix(target)).square().mean(-1)
-    assert loss.shape == (2,) and torch.allclose(loss, expected, atol=1e-6)
-    # a step through it moves the pose regressor
-    params = [p for p in model.parameters() if p.requires_grad]
-    before = model.pose_head.weight.detach().clone()
-    opt = torch.optim.Adam(params, lr=1e-3)
-    assert finetune_step(model, extractor, PlaneRenderer(), frames, idx, mc, opt, params, target_refine_steps=3) > 0
-    assert not torch.equal(before, model.pose_head.weight)
 
 
 def test_unlabeled_helpers():

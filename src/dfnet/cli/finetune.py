@@ -23,9 +23,6 @@ class FinetuneOptions:
     matching: Literal["feature", "photometric"] | None = arg(None, help="feature (L_dm) or photometric (baseline)")
     cosine: Literal["per_channel", "per_pixel"] | None = arg(None, help="cosine form of L_dm")
     levels: tuple[int, ...] | None = arg(None, help="feature levels matched (0 finest, 1 middle, 2 coarse)")
-    target_refine_steps: int | None = arg(
-        None, help="0: L_dm through the render into the regressor (the paper); N: regress toward the poses N "
-                   "refinement steps reach (the refiner as teacher)")
     protocol: Literal["clean", "paper"] | None = arg(None, help="where unlabeled images come from (default clean)")
     lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
     minutes: float | None = arg(None, help="training-time budget, minutes (counted across resumes)")
@@ -43,8 +40,7 @@ def run_finetune(o: FinetuneOptions) -> int:
     from dfnet.training.finetune import PRESETS, finetune, with_budget
 
     cfg = PRESETS[o.preset]
-    overrides = {k: getattr(o, k) for k in ("matching", "cosine", "levels", "target_refine_steps", "protocol",
-                                                  "lr", "budget_clock")
+    overrides = {k: getattr(o, k) for k in ("matching", "cosine", "levels", "protocol", "lr", "budget_clock")
                  if getattr(o, k) is not None}
     cfg = with_budget(dataclasses.replace(cfg, **overrides), o.minutes, o.epochs)
     out = finetune(o.dfnet_run, o.nerf, o.unlabeled, o.out, cfg, resume=o.resume, device=o.device,

@@ -37,10 +37,10 @@ from dfnet.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError, TrainingDiverged
-from dfnet.geometry import matrix_from_pose12, pose12_from_matrix
+from dfnet.geometry import matrix_from_pose12
 from dfnet.training.distributed import DistContext, all_reduce_sum, any_rank, barrier, init_distributed
 from dfnet.training.matching import CosineForm, MatchingConfig, MatchingKind, matching_loss, render_for_matching
-from dfnet.training.refine import RefineConfig, orthonormal_pose, refine_poses
+from dfnet.training.refine import orthonormal_pose
 from dfnet.training.runstate import Every, StopRequest, read_run_config, write_run_config
 from dfnet.training.unlabeled import UnlabeledSet, resolve_unlabeled
 
@@ -66,10 +66,6 @@ class FinetuneConfig:
     """Where the unlabeled images come from (see the module docstring)."""
     paper_skip: int | None = None
     """Subsampling of the test split under 'paper' (None: 5, or 2 for Cambridge)."""
-    target_refine_steps: int = 0
-    """0: L_dm is back-propagated through the render into F (the paper). N > 0: the refiner is the teacher:
-    each step refines F's prediction for N steps of test-time refinement (the same matching loss, the pivot
-    update) and regresses F's raw 12-D pose toward the refined pose (MSE, no gradient through the render)."""
     lr: float = 1e-5
     """Adam learning rate of F (paper: 1e-5)."""
     batch_size: int = 1
@@ -149,36 +145,15 @@ def batch_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: Matc
     return matching_loss(extractor, images, rendered, mc)
 
 
-def refined_target_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
-                        steps: int) -> Tensor:
-    """Per-image MSE between F's raw 12-D poses on frames ``idx`` and the poses ``steps`` of test-time
-    refinement reach from them (the refiner as teacher; no labels, no gradient through the render). -> (b,)."""
-    images = frames.images[idx]
-    raw = model.predict_pose(images) if hasattr(model, "predict_pose") else model(images, ()).pose
-    start = orthonormal_pose(matrix_from_pose12(raw.detach()))
-    target = refine_poses(extractor, renderer, images, start, frames.intrinsics[idx], frames.histograms[idx], steps,
-                          RefineConfig(matching=mc)).world_from_cam_apr
-    return (raw - pose12_from_matrix(target)).square().mean(-1)
-
-
-def step_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
-              target_refine_steps: int = 0) -> Tensor:
-    """The per-image training loss of a fine-tuning step (see ``FinetuneConfig.target_refine_steps``)."""
-    if target_refine_steps > 0:
-        return refined_target_loss(model, extractor, renderer, frames, idx, mc, target_refine_steps)
-    return batch_loss(model, extractor, renderer, frames, idx, mc)
-
-
 def _distributed_loss_and_grads(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
-                                 params: list[Tensor], ctx: DistContext,
-                                 target_refine_steps: int = 0) -> tuple[Tensor, list[Tensor | None]]:
+                                 params: list[Tensor], ctx: DistContext) -> tuple[Tensor, list[Tensor | None]]:
     """The global batch's mean loss and its gradients, this rank computing its (possibly uneven or empty)
     part of ``idx``: per-rank sums over the global count, summed over ranks."""
     part = torch.tensor_split(idx, ctx.world_size)[ctx.rank]
     raw: list[Tensor | None] = [None] * len(params)
     loss = torch.zeros((), device=idx.device)
     if len(part):
-        loss = step_loss(model, extractor, renderer, frames, part, mc, target_refine_steps).sum() / len(idx)
+        loss = batch_loss(model, extractor, renderer, frames, part, mc).sum() / len(idx)
         raw = list(torch.autograd.grad(loss, params, allow_unused=True))
     used = torch.tensor([float(g is not None) for g in raw], device=idx.device)
     grads = [torch.zeros_like(p) if g is None else g for p, g in zip(params, raw, strict=True)]
@@ -191,20 +166,17 @@ def _distributed_loss_and_grads(model, extractor, renderer, frames: Frames, idx:
 
 
 def finetune_step(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
-                  opt: torch.optim.Optimizer, params: list[Tensor], ctx: DistContext | None = None,
-                  target_refine_steps: int = 0) -> float | None:
-    """One Adam step of F on the mean loss of frames ``idx`` (the matching loss, or with
-    ``target_refine_steps`` the pose loss against refined poses); None (no step) when non-finite.
+                  opt: torch.optim.Optimizer, params: list[Tensor], ctx: DistContext | None = None) -> float | None:
+    """One Adam step of F on the mean matching loss of frames ``idx``; None (no step) when non-finite.
 
     Gradients are taken for ``params`` only, so neither the renderer nor the extractor accumulates any.
     Distributed (``ctx``): ``idx`` is the global batch; each rank renders its part and the gradient sums
     are reduced, so every rank takes the same step (or skips it).
     """
     if ctx is not None and ctx.enabled:
-        loss, grads = _distributed_loss_and_grads(model, extractor, renderer, frames, idx, mc, params, ctx,
-                                                  target_refine_steps)
+        loss, grads = _distributed_loss_and_grads(model, extractor, renderer, frames, idx, mc, params, ctx)
     else:
-        loss = step_loss(model, extractor, renderer, frames, idx, mc, target_refine_steps).mean()
+        loss = batch_loss(model, extractor, renderer, frames, idx, mc).mean()
         grads = torch.autograd.grad(loss, params, allow_unused=True)
     if not torch.isfinite(loss) or any(g is not None and not torch.isfinite(g).all() for g in grads):
         return None
@@ -240,8 +212,8 @@ def _budget_done(config: FinetuneConfig, epoch: int, elapsed: float) -> bool:
 
 
 def _check_resume(saved: dict, config: FinetuneConfig, out: Path) -> None:
-    fixed = ("matching", "cosine", "levels", "target_refine_steps", "render_scale", "protocol", "paper_skip", "lr",
-             "batch_size", "holdout_every", "max_holdout", "seed")
+    fixed = ("matching", "cosine", "levels", "render_scale", "protocol", "paper_skip", "lr", "batch_size",
+             "holdout_every", "max_holdout", "seed")
     now = asdict(config)
     diff = [k for k in fixed if k in saved and json_norm(saved[k]) != json_norm(now[k])]
     if diff:
@@ -371,8 +343,7 @@ def finetune(
                 state["order"] = torch.randperm(n, generator=gen).tolist()
             idx = torch.tensor(state["order"][state["pos"]:state["pos"] + config.batch_size], device=dev)
             state["pos"] += config.batch_size
-            loss = finetune_step(model, extractor, renderer, train_f, idx, mc, opt, params, ctx,
-                                 config.target_refine_steps)
+            loss = finetune_step(model, extractor, renderer, train_f, idx, mc, opt, params, ctx)
             state["elapsed"] = elapsed0 + now() - t_start
             if ctx.enabled:  # one clock and one stop decision for every rank
                 state["elapsed"] = float(all_reduce_sum(torch.tensor([state["elapsed"]], device=dev), ctx)[0]) / (
