@@ -105,10 +105,12 @@ def test_interrupt_mid_epoch_then_resume(scene, tmp_path, monkeypatch):
     assert _states_equal(load_checkpoint(straight / "checkpoint.pt")["model"], final["model"])
 
 
-def test_baseline_needs_no_nerf_and_options_are_checked(scene, tmp_path):
+def test_baseline_needs_no_nerf_and_options_are_checked(scene, tmp_path, monkeypatch):
     base = replace(TINY, triplet="none", rvs=False, render_pairs=False, epochs=1)
-    run = train_dfnet(scene, None, tmp_path / "base", base, progress=False)
+    monkeypatch.chdir(scene.parent)  # a relative data path is saved absolute, so the run works from anywhere
+    run = train_dfnet(scene.name, None, tmp_path / "base", base, progress=False)
     assert (run / "model.pt").is_file() and not (run / "pairs.pt").exists()
+    assert json.loads((run / "config.json").read_text())["data"] == str(scene.resolve())
     with pytest.raises(ConfigError, match="rendered pairs"):
         train_dfnet(scene, None, tmp_path / "bad", replace(base, triplet="mining"), progress=False)
     with pytest.raises(ConfigError, match="NeRF-H run"):

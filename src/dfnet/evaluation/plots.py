@@ -99,7 +99,7 @@ def plot_trajectories(
             ax.set_ylabel(yl)
             ax.grid(alpha=0.3)
             view = "top view" if col == 0 else "side view"
-            ax.set_title(f"{name}: {view}  (median {np.median(t):.3f} m, {np.median(r):.2f}°)", fontsize=10)
+            ax.set_title(f"{name}: {view}\n(median {np.median(t):.3f} m, {np.median(r):.2f}°)", fontsize=10)
             if row == 0 and col == 0:
                 ax.legend(loc="best", fontsize=8)
     if sc is not None:

@@ -144,7 +144,8 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
         raise ConfigError(f"batch size {min(cfg.batch_size, len(tr))} does not split over {ctx.world_size} processes")
     if main:
         out.mkdir(parents=True, exist_ok=True)
-        write_run_config(out, "dfnet", cfg.to_dict(), data=str(data), nerf=None if nerf_run is None else str(nerf_run))
+        write_run_config(out, "dfnet", cfg.to_dict(), data=str(Path(data).resolve()),
+                         nerf=None if nerf_run is None else str(Path(nerf_run).resolve()))
         scene.normalization.save(out / "normalization.json")
         atomic_write_json(out / "split.json", {"rule": cfg.split_rule, "train": [frames.names[i] for i in tr],
                                                "val": [frames.names[i] for i in va]})

@@ -290,9 +290,9 @@ def finetune(
         gen.set_state(ck["generator"])
         state.update({k: ck[k] for k in state if k in ck})
         log.info("%s: resuming at step %d (epoch %d)", out, state["step"], state["epoch"])
-    extra = {"data": dfnet_cfg.get("data"), "protocol": config.protocol, "dfnet_run": str(dfnet_run),
-             "nerf_run": str(nerf_run), "nerf": str(nerf_run), "unlabeled": data.describe(), "dfnet": dfnet_cfg,
-             "input_hw": list(train_f.hw)}
+    extra = {"data": dfnet_cfg.get("data"), "protocol": config.protocol, "dfnet_run": str(dfnet_run.resolve()),
+             "nerf_run": str(nerf_run.resolve()), "nerf": str(nerf_run.resolve()), "unlabeled": data.describe(),
+             "dfnet": dfnet_cfg, "input_hw": list(train_f.hw)}
     if main:
         out.mkdir(parents=True, exist_ok=True)
         write_run_config(out, "finetune", asdict(config), **extra)
