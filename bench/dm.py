@@ -36,6 +36,7 @@ from dfnet.evaluation.metrics import summarize_errors
 from dfnet.geometry import pose_errors
 from dfnet.pipeline.parallel import run_side_by_side
 from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
+from dfnet.training.matching import MatchingConfig
 from dfnet.training.refine import RefineConfig
 
 
@@ -108,7 +109,8 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
     res: dict = {"n_frames": len(idx), "before": {"median_t_m": float(t0.median()), "median_r_deg": float(r0.median())},
                  "runs": []}
     for cname, rc in cfgs.items():
-        loc.refine_config = dataclasses.replace(rc, matching=loc.refine_config.matching)
+        run_mc = loc.refine_config.matching  # the run's own matching, of the kind the setting names
+        loc.refine_config = dataclasses.replace(rc, matching=dataclasses.replace(run_mc, matching=rc.matching.matching))
         for n in steps:
             t_start = time.perf_counter()
             out = loc.refine(images, init, k, hist, n)
@@ -274,10 +276,13 @@ def main() -> None:
 
 
 REFINE_CONFIGS = {"centre 0.01 / 0.01": RefineConfig(lr_rot=0.01, lr_trans=0.01, pivot=False),
-                  "pivot 0.01 / 0.03": RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True)}
+                  "pivot 0.01 / 0.03": RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True),
+                  "pivot 0.01 / 0.03, photometric": RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True,
+                                                                  matching=MatchingConfig(matching="photometric"))}
 """The refinement settings compared: the update about the camera centre at the earlier default rates, and
 the pivot update (rotation about the median rendered depth) at the rates that won on 10 frames (of
-centre 0.01 / 0.01, 0.003 / 0.003, 0.01 / 0.1 and pivot 0.01 / 0.01, 0.01 / 0.03, 0.003 / 0.03)."""
+centre 0.01 / 0.01, 0.003 / 0.003, 0.01 / 0.1 and pivot 0.01 / 0.01, 0.01 / 0.03, 0.003 / 0.03), with the
+feature loss (the run's own levels and cosine) and with the photometric loss at the same render size."""
 
 
 def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50), parallel: int = 1) -> dict:

@@ -140,4 +140,9 @@ def test_eval_with_refinement_uses_renderer(scene, tmp_path):
     assert p.loss is not None and p.loss.shape == (6,) and np.isfinite(p.loss).all()
     assert not np.allclose(p.world_from_cam, p0.world_from_cam)  # the refinement moved the poses
     res = evaluate_run(run, "test", refine=2, renderer=r)
-    assert res["refine"] == 2 and (run / "eval-test-refine2.json").is_file()
+    assert res["refine"] == 2 and (run / "eval-test-refine2.json").is_file() and "refine_matching" not in res
+    # the photometric loss instead of the run's feature loss: other poses, their own result files
+    photo = predict_split(run, "test", refine=2, renderer=r, refine_matching="photometric")
+    assert not np.allclose(photo.world_from_cam, p.world_from_cam)
+    res = evaluate_run(run, "test", refine=2, refine_matching="photometric", renderer=r)
+    assert res["refine_matching"] == "photometric" and (run / "eval-test-refine2-photometric.json").is_file()

@@ -97,6 +97,9 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     (r,) = doc["images"]
     assert r["name"] == png.name and r["refine_steps"] == 3 and r["ms"] > 0
+    assert main(["localize", str(out), str(png), "--refine", "3", "--refine-matching", "photometric", "--json"]) == 0
+    (photo,) = json.loads(capsys.readouterr().out)["images"]
+    assert photo["loss"] < 0.5 and photo["loss"] != r["loss"]  # an RGB mean squared error, not the cosine loss
     assert len(r["world_from_cam"]) == 12 and len(r["quaternion_xyzw"]) == 4
     assert r["loss"] <= r["initial_loss"]
     rot = np.asarray(r["world_from_cam"]).reshape(3, 4)[:, :3]

@@ -77,12 +77,15 @@ class EvalOptions:
     split: str = arg("test", help="split of the run's dataset to evaluate")
     json: bool = arg(False, help="print the result as JSON")
     refine: int = arg(0, help="test-time refinement steps per image (direct feature matching against NeRF-H)")
+    refine_matching: Literal["feature", "photometric"] | None = arg(
+        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)")
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
 
 
 def format_result(run: Path, r: dict) -> str:
     acc = ", ".join(f"{k} {100 * v:.1f}%" for k, v in r["acc"].items())
-    return (f"{run} [{r['split']}, n={r['n']}, refine {r['refine']}]\n"
+    how = f" ({r['refine_matching']})" if "refine_matching" in r else ""
+    return (f"{run} [{r['split']}, n={r['n']}, refine {r['refine']}{how}]\n"
             f"  median {r['median_t_m']:.4f} m, {r['median_r_deg']:.3f} deg\n"
             f"  mean   {r['mean_t_m']:.4f} m, {r['mean_r_deg']:.3f} deg\n"
             f"  within {acc}\n"
@@ -92,7 +95,7 @@ def format_result(run: Path, r: dict) -> str:
 def run_eval(o: EvalOptions) -> int:
     from dfnet.evaluation.apr import evaluate_run
 
-    r = evaluate_run(o.run, o.split, o.refine, device=o.device)
+    r = evaluate_run(o.run, o.split, o.refine, o.refine_matching, device=o.device)
     print(json.dumps(r, indent=2) if o.json else format_result(o.run, r))
     return 0
 

@@ -56,6 +56,8 @@ class LocalizeOptions:
     run: Path = arg(help="a DFNet or DFNet_dm run", positional=True)
     images: tuple[Path, ...] = arg(help="image files (PNG/JPEG), resized to the run's input size", positional=True)
     refine: int = arg(0, help="test-time refinement steps per image (direct matching against NeRF-H)")
+    refine_matching: Literal["feature", "photometric"] | None = arg(
+        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)")
     json: bool = arg(False, help="print one JSON document instead of text")
     nerf: Path | None = arg(None, help="NeRF-H run (default: the one recorded in the run)")
     intrinsics: tuple[float, ...] | None = arg(None, help="fx fy cx cy in pixels of the given images "
@@ -82,7 +84,7 @@ def run_localize(o: LocalizeOptions) -> int:
     if o.intrinsics is not None and len(o.intrinsics) != 4:
         raise ConfigError(f"--intrinsics takes 4 numbers (fx fy cx cy), got {len(o.intrinsics)}")
     results = localize_images(o.run, list(o.images), refine=o.refine, intrinsics=o.intrinsics, nerf_run=o.nerf,
-                              device=o.device, with_loss=o.loss)
+                              device=o.device, with_loss=o.loss, refine_matching=o.refine_matching)
     if o.json:
         print(json.dumps({"run": str(o.run), "frame": "raw (dataset metric frame, OpenCV camera axes)",
                           "images": [r.to_dict() for r in results]}, indent=2))

@@ -78,7 +78,7 @@ def _timed(fn, device: torch.device):
 
 
 def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int, run_cfg: dict,
-            renderer=None):
+            renderer=None, matching: str | None = None):
     from dfnet.training.refine import refine_config_for_run, refine_poses
 
     if renderer is None:
@@ -91,18 +91,20 @@ def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, devi
     for i in range(0, len(frames), batch):
         sl = slice(i, i + batch)
         res = refine_poses(model, renderer, frames.images[sl], apr[sl], frames.intrinsics[sl],
-                           frames.histograms[sl], steps, refine_config_for_run(run_cfg, frames.hw))
+                           frames.histograms[sl], steps, refine_config_for_run(run_cfg, frames.hw, matching))
         poses.append(res.world_from_cam_apr.detach())
         losses.append(res.loss.detach())
     return torch.cat(poses), torch.cat(losses)
 
 
 def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batch: int = 16,
-                  device: str | torch.device | None = None, renderer=None) -> Predictions:
+                  device: str | torch.device | None = None, renderer=None,
+                  refine_matching: str | None = None) -> Predictions:
     """Predict every frame of ``split`` of the run's dataset with its selected model (``RUN/model.pt``).
 
-    ``refine`` > 0 refines each pose by that many steps of direct feature matching against the run's
-    NeRF-H (``renderer`` overrides loading it, for tests).
+    ``refine`` > 0 refines each pose by that many steps of direct matching against the run's NeRF-H
+    (``renderer`` overrides loading it, for tests), with the run's own matching loss or ``refine_matching``
+    ('feature' or 'photometric').
     """
     from dfnet.models.dfnet import load_dfnet
 
@@ -124,7 +126,8 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
     loss = None
     if refine > 0:
         (apr, loss_t), t_ref = _timed(
-            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, run_cfg, renderer), dev)
+            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, run_cfg, renderer, refine_matching),
+            dev)
         seconds += t_ref
         apr = apr.double()
         loss = loss_t.double().cpu().numpy()
@@ -135,17 +138,23 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
                        outdoor=scene.format in OUTDOOR_FORMATS)
 
 
-def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, **kw) -> dict:
-    """Errors of ``split`` (metric keys of :func:`summarize_errors` plus ``ms_per_image``, ``split``, ``refine``).
+def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, refine_matching: str | None = None,
+                 **kw) -> dict:
+    """Errors of ``split`` (metric keys of :func:`summarize_errors` plus ``ms_per_image``, ``split``, ``refine``,
+    and ``refine_matching`` when given).
 
-    Writes ``RUN/eval-<split>.json`` and ``RUN/predictions-<split>.txt`` (12col: name + 12 numbers, raw frame).
+    Writes ``RUN/eval-<split>.json`` and ``RUN/predictions-<split>.txt`` (12col: name + 12 numbers, raw frame);
+    with refinement the names end in ``-refine<N>`` (and ``-<refine_matching>`` when given).
     """
     run = Path(run)
-    p = predict_split(run, split, refine, **kw)
+    p = predict_split(run, split, refine, refine_matching=refine_matching, **kw)
     t_err, r_err = pose_errors(torch.from_numpy(p.world_from_cam), torch.from_numpy(p.gt))
     result = {**summarize_errors(t_err.numpy(), r_err.numpy(), outdoor=p.outdoor),
               "ms_per_image": p.ms_per_image, "split": split, "refine": int(refine)}
     suffix = split if refine == 0 else f"{split}-refine{refine}"
+    if refine and refine_matching is not None:
+        result["refine_matching"] = refine_matching
+        suffix += f"-{refine_matching}"
     atomic_write_json(run / f"eval-{suffix}.json", result)
     export_predictions(run / f"predictions-{suffix}.txt", p.names, p.world_from_cam, p.gt, "12col", loss=p.loss,
                        header=f"dfnet eval {run} --split {split} --refine {refine}: camera-to-world, raw frame")

@@ -135,14 +135,18 @@ def localize_images(
     nerf_run: str | Path | None = None,
     device: str | torch.device | None = None,
     with_loss: bool = True,
+    refine_matching: str | None = None,
 ) -> list[Localization]:
     """Localize image files, one at a time. Each is resized to the run's input size.
 
     ``intrinsics`` (fx, fy, cx, cy) are in pixels of the given images (all the same size), else the
     run's dataset's are used. ``with_loss`` renders at the pose to report the matching loss (needs the
-    run's NeRF-H; always on when ``refine > 0``).
+    run's NeRF-H; always on when ``refine > 0``). ``refine_matching`` ('feature' or 'photometric') replaces
+    the run's own matching loss.
     """
     loc = RunLocalizer(run, device, nerf_run)
+    if refine_matching is not None:
+        loc.refine_config = refine_config_for_run(loc.cfg, loc.hw, refine_matching)
     hw = loc.hw
     base_k = None if intrinsics is not None else loc.default_intrinsics()
     want_loss = with_loss or refine > 0

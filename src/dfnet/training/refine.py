@@ -14,6 +14,7 @@ unsupervised loss worse; the loss is the confidence signal ``dfnet localize`` pr
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -64,9 +65,10 @@ class RefineResult:
     """(B,) matching loss at the (SVD-projected) starting poses."""
 
 
-def refine_config_for_run(cfg: dict, hw: tuple[int, int]) -> RefineConfig:
+def refine_config_for_run(cfg: dict, hw: tuple[int, int], matching: str | None = None) -> RefineConfig:
     """The refinement a run's ``config.json`` implies: a DFNet_dm run refines with its own matching; a
-    DFNet run with L_dm on the finest level at its own render size (``render_hw`` / ``input_hw``)."""
+    DFNet run with L_dm on the finest level at its own render size (``render_hw`` / ``input_hw``).
+    ``matching`` ('feature' or 'photometric') replaces the kind of loss, at the same render size."""
     c = cfg.get("config", {})
     if cfg.get("stage") == "finetune":
         mc = MatchingConfig(matching=c["matching"], cosine=c["cosine"], levels=tuple(c["levels"]),
@@ -74,6 +76,8 @@ def refine_config_for_run(cfg: dict, hw: tuple[int, int]) -> RefineConfig:
     else:
         render_hw = c.get("render_hw")
         mc = MatchingConfig(render_scale=float(render_hw[0]) / hw[0] if render_hw else 0.25)
+    if matching is not None:
+        mc = dataclasses.replace(mc, matching=matching)
     return RefineConfig(matching=mc)
 
 
