@@ -1,0 +1,121 @@
+"""How much can fine-tuning on the unlabeled sequence lower the test error at all? (clean protocol)
+
+Run: ``.venv/bin/python -m bench.dm_ceiling --dfnet RUN --nerf NERF_RUN --scene SCENE``. Writes the
+``dm-ceiling`` section of docs/benchmarks.md and docs/bench-dm-ceiling.json.
+
+DFNet_dm learns from the unlabeled frames through the matching loss, so however good the loss, it can do
+no better than fine-tuning on those frames with their poses known. This benchmark fine-tunes a copy of the
+DFNet run's pose regressor (BatchNorm frozen, as DFNet_dm) on the unlabeled sequence with the pose loss
+against (a) poses found by per-image photometric refinement from the regressor's predictions (no labels;
+pseudo-labels) and (b) the true poses (labels this protocol never has: the ceiling), and reports the test
+median as it trains.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import torch
+
+from bench._report import machine, write_section
+from dfnet.data.frames import Frames, load_frames
+from dfnet.data.loading import load_scene
+from dfnet.evaluation.localize import RunLocalizer
+from dfnet.geometry import pose12_from_matrix, pose_errors
+from dfnet.models.dfnet import load_dfnet
+from dfnet.training.finetune import freeze_batchnorm, predicted_pose
+
+
+def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
+    t, r = pose_errors(pred, gt)
+    return [round(float(t.median()), 3), round(float(r.median()), 2)]
+
+
+def pseudo_labels(loc: RunLocalizer, frames: Frames, steps: int, batch: int = 20) -> torch.Tensor:
+    """Poses of ``frames`` after ``steps`` of photometric refinement from the regressor's predictions."""
+    loc.refine_config = dataclasses.replace(
+        loc.refine_config, matching=dataclasses.replace(loc.refine_config.matching, matching="photometric"))
+    init = loc.predict_apr(frames.images)
+    return torch.cat([loc.refine(frames.images[s], init[s], frames.intrinsics[s], frames.histograms[s],
+                                 steps).world_from_cam_apr
+                      for s in (slice(i, i + batch) for i in range(0, len(frames), batch))])
+
+
+def fine_tune_on(run: Path, frames: Frames, targets: torch.Tensor, test: Frames, lr: float, epochs: int,
+                 every: int = 5, seed: int = 0) -> list[dict]:
+    """Pose-loss fine-tuning of the run's regressor on ``frames`` toward ``targets`` (B, 3, 4); the test
+    medians every ``every`` epochs."""
+    model = load_dfnet(run, "cpu")
+    model.train()
+    freeze_batchnorm(model)
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=lr)
+    goal = pose12_from_matrix(targets).float()
+    g = torch.Generator().manual_seed(seed)
+
+    def on_test() -> list[float]:
+        model.eval()
+        with torch.no_grad():
+            pred = torch.cat([predicted_pose(model, test.images[i:i + 32]) for i in range(0, len(test), 32)])
+        model.train()
+        freeze_batchnorm(model)
+        return medians(pred, test.world_from_cam)
+
+    curve = [{"epoch": 0, "test": on_test()}]
+    for epoch in range(1, epochs + 1):
+        perm = torch.randperm(len(frames), generator=g)
+        for i in range(0, len(frames), 4):
+            idx = perm[i:i + 4]
+            loss = torch.nn.functional.mse_loss(model.predict_pose(frames.images[idx]), goal[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        if epoch % every == 0:
+            curve.append({"epoch": epoch, "test": on_test()})
+    return curve
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dfnet", type=Path, required=True)
+    ap.add_argument("--nerf", type=Path, required=True)
+    ap.add_argument("--scene", type=Path, required=True)
+    ap.add_argument("--refine-steps", type=int, default=50)
+    ap.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the pose-loss fine-tuning")
+    ap.add_argument("--epochs", type=int, default=30)
+    a = ap.parse_args()
+    torch.set_num_threads(1)
+    t0 = time.process_time()
+    loc = RunLocalizer(a.dfnet, "cpu", nerf_run=a.nerf)
+    scene = load_scene(a.scene, normalization=loc.normalization)
+    unlabeled, test = load_frames(scene, "unlabeled", loc.hw), load_frames(scene, "test", loc.hw)
+    before = medians(loc.predict_apr(unlabeled.images), unlabeled.world_from_cam)
+    labels = pseudo_labels(loc, unlabeled, a.refine_steps)
+    res = {"machine": machine(), "dfnet": str(a.dfnet), "lr": a.lr, "epochs": a.epochs,
+           "refine_steps": a.refine_steps, "unlabeled_before": before,
+           "pseudo_labels": medians(labels, unlabeled.world_from_cam),
+           "pseudo": fine_tune_on(a.dfnet, unlabeled, labels, test, a.lr, a.epochs),
+           "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam, test, a.lr, a.epochs),
+           "cpu_s": round(time.process_time() - t0)}
+    cmd = (f"python -m bench.dm_ceiling --dfnet {a.dfnet} --nerf {a.nerf} --scene {a.scene} --refine-steps "
+           f"{a.refine_steps} --lr {a.lr:g} --epochs {a.epochs}")
+    lines = ["## Fine-tuning on the unlabeled sequence: what it can reach at most", "",
+             f"Command: `{cmd}`. Machine: {res['machine']}; one thread, {res['cpu_s']} CPU-s. The DFNet run's pose "
+             f"regressor (BatchNorm frozen) fine-tuned on the {len(unlabeled)} unlabeled frames with the pose loss "
+             f"(Adam {a.lr:g}, batch 4) toward pseudo-labels from {a.refine_steps} steps of photometric "
+             "refinement, or toward their true poses (which the clean protocol never has). Unlabeled median "
+             f"before: {before[0]:.3f} m / {before[1]:.2f}°; pseudo-labels: {res['pseudo_labels'][0]:.3f} m / "
+             f"{res['pseudo_labels'][1]:.2f}°.", "",
+             "| epoch | test median, pseudo-labels | test median, true poses |", "|---|---|---|"]
+    for p, t in zip(res["pseudo"], res["true"], strict=True):
+        lines.append(f"| {p['epoch']} | {p['test'][0]:.3f} m / {p['test'][1]:.2f}° | "
+                     f"{t['test'][0]:.3f} m / {t['test'][1]:.2f}° |")
+    md = "\n".join(lines)
+    print(md)
+    write_section("dm-ceiling", md, res)
+
+
+if __name__ == "__main__":
+    main()
