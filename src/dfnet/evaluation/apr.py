@@ -157,7 +157,9 @@ def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, refine_m
         suffix += f"-{refine_matching}"
     atomic_write_json(run / f"eval-{suffix}.json", result)
     export_predictions(run / f"predictions-{suffix}.txt", p.names, p.world_from_cam, p.gt, "12col", loss=p.loss,
-                       header=f"dfnet eval {run} --split {split} --refine {refine}: camera-to-world, raw frame")
+                       header=f"dfnet eval {run} --split {split} --refine {refine}"
+                              f"{' --refine-matching ' + refine_matching if 'refine_matching' in result else ''}: "
+                              "camera-to-world, raw frame")
     log.info("%s %s: median %.3f m / %.2f deg, mean %.3f m / %.2f deg, n=%d, %.1f ms/image", run, split,
              result["median_t_m"], result["median_r_deg"], result["mean_t_m"], result["mean_r_deg"], result["n"],
              result["ms_per_image"])
