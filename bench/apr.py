@@ -120,11 +120,7 @@ def train_pending(jobs: list[tuple[Path, dict]], scene: Path, nerf: Path, minute
             if not (out / "metrics.json").is_file()]
     for out, _ in todo:
         log(f"training {out.name} for {minutes} min -> {out}")
-    if workers > 1 and len(todo) > 1:
-        run_side_by_side([partial(_train, scene, nerf, out, cfg) for out, cfg in todo], threads=1, workers=workers)
-    else:
-        for out, cfg in todo:
-            _train(scene, nerf, out, cfg)
+    run_side_by_side([partial(_train, scene, nerf, out, cfg) for out, cfg in todo], threads=1, workers=workers)
 
 
 def result(name: str, overrides: dict, out: Path, scene: Path) -> dict:
@@ -278,8 +274,7 @@ def main() -> None:
     print(md)
     if not args.no_write:
         write_section(args.section, md, {"minutes": args.minutes, "threads": args.threads, "machine": machine(),
-                                  "scene": str(scene), "nerf": str(nerf), "rows": rows,
-                                  "seeds": per_seed})
+                                         "scene": str(scene), "nerf": str(nerf), "rows": rows, "seeds": per_seed})
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ from dfnet.geometry import pose_errors
 from dfnet.pipeline.parallel import run_side_by_side
 from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
 from dfnet.training.matching import MatchingConfig
-from dfnet.training.refine import RefineConfig
+from dfnet.training.refine import RefineConfig, refine_config_for_run
 
 
 def log(msg: str) -> None:
@@ -109,8 +109,9 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
     res: dict = {"n_frames": len(idx), "before": {"median_t_m": float(t0.median()), "median_r_deg": float(r0.median())},
                  "runs": []}
     for cname, rc in cfgs.items():
-        run_mc = loc.refine_config.matching  # the run's own matching, of the kind the setting names
-        loc.refine_config = dataclasses.replace(rc, matching=dataclasses.replace(run_mc, matching=rc.matching.matching))
+        # the setting's rates and update with the run's own matching, of the kind the setting names
+        own = refine_config_for_run(loc.cfg, loc.hw, rc.matching.matching)
+        loc.refine_config = dataclasses.replace(rc, matching=own.matching)
         for n in steps:
             t_start = time.perf_counter()
             out = loc.refine(images, init, k, hist, n)
@@ -256,11 +257,7 @@ def main() -> None:
     names = [n for n in variants if n not in a.skip]
     todo = [partial(_finetune, dfnet, variants[n][0], scene, work / f"dm-{n}", variants[n][1]) for n in names
             if not (work / f"dm-{n}" / "metrics.json").exists()]
-    if a.parallel > 1 and len(todo) > 1:
-        run_side_by_side(todo, threads=1, workers=a.parallel)
-    else:
-        for job in todo:
-            job()
+    run_side_by_side(todo, threads=1, workers=a.parallel)
     res["finetune"] = {n: finetune_result(work / f"dm-{n}", scene) for n in names}
     for n in names:
         log(f"{n}: {res['finetune'][n]['test']}")
@@ -293,7 +290,7 @@ def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50), 
         runs["dfnet_dm"] = Path(res["finetune"]["feature"]["run"])
     scene = Path(res["runs"]["scene"])
     jobs = [partial(refine_gains, run, scene, n_frames, steps, REFINE_CONFIGS) for run in runs.values()]
-    done = run_side_by_side(jobs, threads=1, workers=parallel) if parallel > 1 else [job() for job in jobs]
+    done = run_side_by_side(jobs, threads=1, workers=parallel)
     return dict(zip(runs, done, strict=True))
 
 

@@ -14,7 +14,6 @@ median as it trains.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from dfnet.evaluation.localize import RunLocalizer
 from dfnet.geometry import pose12_from_matrix, pose_errors
 from dfnet.models.dfnet import load_dfnet
 from dfnet.training.finetune import freeze_batchnorm, predicted_pose
+from dfnet.training.refine import refine_config_for_run
 
 
 def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
@@ -36,8 +36,7 @@ def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
 
 def pseudo_labels(loc: RunLocalizer, frames: Frames, steps: int, batch: int = 20) -> torch.Tensor:
     """Poses of ``frames`` after ``steps`` of photometric refinement from the regressor's predictions."""
-    loc.refine_config = dataclasses.replace(
-        loc.refine_config, matching=dataclasses.replace(loc.refine_config.matching, matching="photometric"))
+    loc.refine_config = refine_config_for_run(loc.cfg, loc.hw, "photometric")
     init = loc.predict_apr(frames.images)
     return torch.cat([loc.refine(frames.images[s], init[s], frames.intrinsics[s], frames.histograms[s],
                                  steps).world_from_cam_apr

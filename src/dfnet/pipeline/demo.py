@@ -104,11 +104,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
             jobs.append(partial(train_nerf, scene, nerfw,
                                 nerf_preset("synthetic", minutes=cfg.nerfw_minutes, appearance="frame"),
                                 resume=resumable(nerfw, resume), device=device, progress=progress and not together))
-        if together and len(jobs) > 1:
-            run_side_by_side(jobs, threads=1)
-        else:
-            for job in jobs:
-                job()
+        run_side_by_side(jobs, threads=1, workers=None if together else 1)
         return {"baseline": str(base), "dfnet": str(dfn), "nerf_w": str(nerfw) if cfg.nerfw_minutes > 0 else None,
                 "side_by_side": together}
 
@@ -126,7 +122,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         slow_first = sorted(evals, key=lambda label: -evals[label][1])  # so that two workers finish together
         jobs = [partial(evaluate_run, evals[label][0], "test", refine=evals[label][1], device=device)
                 for label in slow_first]
-        done = run_side_by_side(jobs, threads=1, workers=2) if side_by_side_possible(device) else [j() for j in jobs]
+        done = run_side_by_side(jobs, threads=1, workers=2 if side_by_side_possible(device) else 1)
         got = dict(zip(slow_first, done, strict=True))
         return {label: _eval_keys(got[label]) for label in evals}
 

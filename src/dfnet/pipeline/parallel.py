@@ -34,9 +34,13 @@ def side_by_side_possible(device: str | None) -> bool:
 def run_side_by_side(jobs: Sequence[Callable[[], Any]], threads: int = 1, workers: int | None = None) -> list[Any]:
     """Run ``jobs`` in parallel processes (at most ``workers`` at a time; default all) and return their
     results in order; the first error is raised after every job has ended (so each trainer gets to write
-    its checkpoint)."""
+    its checkpoint). With one worker (or one job) the jobs run one after the other in this process, its
+    thread setting untouched, and the first error stops them."""
+    workers = min(len(jobs), workers or len(jobs))
+    if workers <= 1:
+        return [job() for job in jobs]
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(len(jobs), workers or len(jobs)), mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = [pool.submit(_call_with_threads, threads, job) for job in jobs]
         errors = [f.exception() for f in futures]
     for e in errors:
