@@ -28,9 +28,9 @@ def main(argv=None) -> None:
     md = (f"## Full demo (`make demo`, i.e. `dfnet demo`)\nMachine: {machine()} "
           f"(OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}). Pipeline time {total:.0f} s "
           f"({times}).{(' ' + a.note) if a.note else ''}\n\n"
-          f"Settings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min; baseline and "
-          f"DFNet {cfg.apr_minutes:g} min each, side by side on one core each (with the frame-code NeRF-W, "
-          f"{cfg.nerfw_minutes:g} min, beside them); DFNet_dm {cfg.finetune_minutes:g} min; refinement "
+          f"Settings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min (then the frame-code NeRF-W, "
+          f"{cfg.nerfw_minutes:g} min) on one core beside the baseline ({cfg.apr_minutes:g} CPU-min); DFNet "
+          f"{cfg.apr_minutes:g} min on both cores; DFNet_dm {cfg.finetune_minutes:g} min; refinement "
           f"{cfg.refine_steps} steps.\n\nTest sequence of the synthetic room (100 frames):\n\n"
           f"```\n{summary_table(res.results)}\n```\n")
     write_section("demo", md, {"results": res.results, "stage_seconds": {k: v["seconds"] for k, v in state.items()}})

@@ -1,12 +1,16 @@
 """``dfnet demo``: the whole DFNet pipeline on the embedded synthetic scene, stage by stage, resumable.
 
-Stages: generate the scene; train NeRF-H (and a short frame-code NeRF-W, for the report's render
-comparison); train the PoseNet-style baseline and DFNet for the same
-budget (on CPU side by side, one core and one thread each, the budget counted in each process's CPU
-time); fine-tune DFNet_dm on the scene's unlabeled sequence (the ``clean`` protocol);
-evaluate every model on the test sequence, DFNet and DFNet_dm also with test-time refinement; write the
-report. The baseline is not refined: its feature heads are never trained (no feature loss), so matching
-its features against renders measures nothing.
+Stages: generate the scene; train NeRF-H, a short frame-code NeRF-W (for the report's render comparison)
+and the PoseNet-style baseline, which needs no renders (on CPU side by side, one core and one thread
+each); train DFNet, which needs NeRF-H, with the whole machine; fine-tune DFNet_dm on the scene's
+unlabeled sequence (the ``clean`` protocol); evaluate every model on the test sequence, DFNet and
+DFNet_dm also with test-time refinement; write the report. The baseline is not refined: its feature heads
+are never trained (no feature loss), so matching its features against renders measures nothing.
+
+The baseline and DFNet get the same number of minutes. On CPU the baseline has one core and DFNet both
+(DFNet is the one on the critical path: it waits for NeRF-H, DFNet_dm waits for it); the baseline stops
+early, its validation error flat for ``early_stop_patience`` epochs, well inside its minutes, so more
+cores would only have ended it sooner.
 """
 
 from __future__ import annotations
@@ -35,15 +39,19 @@ class DemoConfig:
     with RVS then refreshed every 2 epochs, 0.74 / 14.5 against 0.59 / 12.3)."""
     n_test: int = 100
     n_unlabeled: int = 100
-    nerf_minutes: float = 1.9
-    """NeRF-H training budget."""
+    nerf_minutes: float = 3.0
+    """NeRF-H training budget (on CPU one core, beside the baseline: about as many steps as 1.9 minutes on
+    two threads)."""
     nerfw_minutes: float = 0.5
-    """Budget of the frame-code NeRF-W shown beside NeRF-H in the report (0: skip it); trained beside the APRs."""
-    apr_minutes: float = 5.0
-    """Budget of the baseline and of DFNet each (the same, for a fair comparison). On CPU they train side by
-    side, one core each, and the budget is each process's CPU time."""
-    finetune_minutes: float = 1.0
-    """DFNet_dm fine-tuning budget."""
+    """Budget of the frame-code NeRF-W shown beside NeRF-H in the report (0: skip it); trained after NeRF-H,
+    on its core."""
+    apr_minutes: float = 3.75
+    """Budget of the baseline and of DFNet each (the same). On CPU the baseline's is CPU time on its one core
+    (it stops early, after about 3.4 minutes), DFNet's wall time with every core (about 6 one-core minutes
+    of training: DFNet / baseline median translation went from 1.02 at 5 one-core minutes to 0.85 at 6,
+    one run each)."""
+    finetune_minutes: float = 0.75
+    """DFNet_dm fine-tuning budget (the held-out matching loss was lowest at about half a minute of 1)."""
     refine_steps: int = 10
     """Test-time refinement steps per image."""
     report_renders: bool = True
@@ -88,25 +96,27 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
                        n_unlabeled=cfg.n_unlabeled, overwrite=True)
         return {"path": str(scene)}
 
-    def nerf_stage(resume: bool) -> dict:
-        train_nerf(scene, nerf, nerf_preset("synthetic", minutes=cfg.nerf_minutes), resume=resumable(nerf, resume),
-                   device=device, progress=progress)
-        return {"path": str(nerf)}
-
-    def apr_stage(resume: bool) -> dict:
+    def maps_and_baseline(resume: bool) -> dict:
         together = side_by_side_possible(device)
-        runs = [(base, baseline_cfg, None), (dfn, apr, nerf)]
-        jobs = [partial(train_dfnet, scene, nerf_run, run_dir,
-                        dataclasses.replace(config, budget_clock="process") if together else config,
-                        resume=resumable(run_dir, resume), device=device, progress=progress and not together)
-                for run_dir, config, nerf_run in runs if not (run_dir / "metrics.json").is_file()]
-        if cfg.nerfw_minutes > 0 and not (nerfw / "model.pt").is_file():
+        jobs = []
+        if not (nerf / "model.pt").is_file():
+            jobs.append(partial(train_nerf, scene, nerf, nerf_preset("synthetic", minutes=cfg.nerf_minutes),
+                                resume=resumable(nerf, resume), device=device, progress=progress and not together))
+        if not (base / "metrics.json").is_file():
+            config = dataclasses.replace(baseline_cfg, budget_clock="process") if together else baseline_cfg
+            jobs.append(partial(train_dfnet, scene, None, base, config, resume=resumable(base, resume), device=device,
+                                progress=progress and not together))
+        if cfg.nerfw_minutes > 0 and not (nerfw / "model.pt").is_file():  # last: on CPU it waits for a free core
             jobs.append(partial(train_nerf, scene, nerfw,
                                 nerf_preset("synthetic", minutes=cfg.nerfw_minutes, appearance="frame"),
                                 resume=resumable(nerfw, resume), device=device, progress=progress and not together))
-        run_side_by_side(jobs, threads=1, workers=None if together else 1)
-        return {"baseline": str(base), "dfnet": str(dfn), "nerf_w": str(nerfw) if cfg.nerfw_minutes > 0 else None,
+        run_side_by_side(jobs, threads=1, workers=2 if together else 1)
+        return {"nerf": str(nerf), "baseline": str(base), "nerf_w": str(nerfw) if cfg.nerfw_minutes > 0 else None,
                 "side_by_side": together}
+
+    def dfnet_stage(resume: bool) -> dict:
+        train_dfnet(scene, nerf, dfn, apr, resume=resumable(dfn, resume), device=device, progress=progress)
+        return {"path": str(dfn)}
 
     def dm_stage(resume: bool) -> dict:
         finetune(dfn, nerf, f"{scene}:unlabeled", dm, ft_cfg, resume=resumable(dm, resume), device=device,
@@ -135,10 +145,12 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     scale = (cfg.height * cfg.width) / (120 * 160)
     stages = [
         Stage("scene", "generate the synthetic scene", 10 * scale + 2, make, scene / "TrainSplit.txt"),
-        Stage("nerf", "train NeRF-H", cfg.nerf_minutes * 60 + 5, nerf_stage, nerf / "model.pt"),
-        Stage("apr", "train the PoseNet-style baseline and DFNet (render pairs, triplet mining, RVS)"
-              + (" and a frame-code NeRF-W for the render comparison" if cfg.nerfw_minutes > 0 else "")
-              + ", side by side on CPU", cfg.apr_minutes * 60 + 15, apr_stage, dfn / "model.pt"),
+        Stage("nerf", "train NeRF-H" + (", a frame-code NeRF-W" if cfg.nerfw_minutes > 0 else "")
+              + " and the PoseNet-style baseline (side by side on CPU)",
+              max(cfg.nerf_minutes + cfg.nerfw_minutes, cfg.apr_minutes) * 60 + 10, maps_and_baseline,
+              nerf / "model.pt"),
+        Stage("apr", "train DFNet (render pairs, triplet mining, RVS)", cfg.apr_minutes * 60 + 10, dfnet_stage,
+              dfn / "model.pt"),
         Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", cfg.finetune_minutes * 60 + 5, dm_stage,
               dm / "model.pt"),
         Stage("eval", "evaluate every model (with and without refinement)", 30 + 40 * scale * cfg.refine_steps / 10,
