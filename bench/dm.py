@@ -32,7 +32,7 @@ from bench.dm_curves import monotone_prefix, offset_losses, plot_curves
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.localize import RunLocalizer
-from dfnet.evaluation.metrics import summarize_errors
+from dfnet.evaluation.metrics import error_medians, summarize_errors
 from dfnet.geometry import pose_errors
 from dfnet.pipeline.parallel import run_side_by_side
 from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
@@ -106,8 +106,8 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
     images, gt, k, hist = frames.images[idx], frames.world_from_cam[idx], frames.intrinsics[idx], frames.histograms[idx]
     init = loc.predict_apr(images)
     t0, r0 = pose_errors(init.cpu(), gt.cpu())
-    res: dict = {"n_frames": len(idx), "before": {"median_t_m": float(t0.median()), "median_r_deg": float(r0.median())},
-                 "runs": []}
+    before = error_medians(t0, r0)
+    res: dict = {"n_frames": len(idx), "before": {"median_t_m": before[0], "median_r_deg": before[1]}, "runs": []}
     for cname, rc in cfgs.items():
         # the setting's rates and update with the run's own matching, of the kind the setting names
         own = refine_config_for_run(loc.cfg, loc.hw, rc.matching.matching)
@@ -116,9 +116,9 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
             t_start = time.perf_counter()
             out = loc.refine(images, init, k, hist, n)
             ms = (time.perf_counter() - t_start) * 1000 / len(idx)
-            t, r = pose_errors(out.world_from_cam_apr.cpu(), gt.cpu())
+            median_t, median_r = error_medians(*pose_errors(out.world_from_cam_apr.cpu(), gt.cpu()))
             res["runs"].append({"config": cname, "lr_rot": rc.lr_rot, "lr_trans": rc.lr_trans, "steps": n,
-                                "median_t_m": float(t.median()), "median_r_deg": float(r.median()),
+                                "median_t_m": median_t, "median_r_deg": median_r,
                                 "loss": [float(out.initial_loss.mean()), float(out.loss.mean())],
                                 "ms_per_image": round(ms, 1)})
             log(f"refine {run.name} {cname} N={n}: {res['runs'][-1]}")

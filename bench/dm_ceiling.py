@@ -1,19 +1,23 @@
 """How much can fine-tuning on the unlabeled sequence lower the test error at all? (clean protocol)
 
 Run: ``.venv/bin/python -m bench.dm_ceiling --dfnet RUN --nerf NERF_RUN --scene SCENE``. Writes the
-``dm-ceiling`` section of docs/benchmarks.md and docs/bench-dm-ceiling.json.
+``dm-ceiling`` section of docs/benchmarks.md and docs/bench-dm-ceiling.json (``--section`` names
+another).
 
 DFNet_dm learns from the unlabeled frames through the matching loss, so however good the loss, it can do
 no better than fine-tuning on those frames with their poses known. This benchmark fine-tunes a copy of the
 DFNet run's pose regressor (BatchNorm frozen, as DFNet_dm) on the unlabeled sequence with the pose loss
 against (a) poses found by per-image photometric refinement from the regressor's predictions (no labels;
 pseudo-labels) and (b) the true poses (labels this protocol never has: the ceiling), and reports the test
-median as it trains.
+median as it trains. It also asks whether lowering L_dm moves the poses toward the truth at all from
+where the regressor starts: DFNet_dm's own steps (feature matching, the paper's rate) on a few unlabeled
+frames only, with the loss and the pose error of those same frames as it fits them.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import time
 from pathlib import Path
 
@@ -23,15 +27,24 @@ from bench._report import machine, write_section
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.localize import RunLocalizer
+from dfnet.evaluation.metrics import error_medians
 from dfnet.geometry import pose12_from_matrix, pose_errors
 from dfnet.models.dfnet import load_dfnet
-from dfnet.training.finetune import freeze_batchnorm, predicted_pose
+from dfnet.training.finetune import batch_loss, finetune_step, freeze, freeze_batchnorm, predicted_pose
+from dfnet.training.matching import MatchingConfig
 from dfnet.training.refine import refine_config_for_run
 
 
+def quoted(arg: str) -> str:
+    """``arg`` as one shell word, in double quotes when it holds a single quote (easier to read)."""
+    if "'" in arg and not any(c in arg for c in '"$`\\'):
+        return f'"{arg}"'
+    return shlex.quote(arg)
+
+
 def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
-    t, r = pose_errors(pred, gt)
-    return [round(float(t.median()), 3), round(float(r.median()), 2)]
+    median_t, median_r = error_medians(*pose_errors(pred, gt))
+    return [round(median_t, 3), round(median_r, 2)]
 
 
 def pseudo_labels(loc: RunLocalizer, frames: Frames, steps: int, batch: int = 20) -> torch.Tensor:
@@ -76,6 +89,39 @@ def fine_tune_on(run: Path, frames: Frames, targets: torch.Tensor, test: Frames,
     return curve
 
 
+def fit_few(loc: RunLocalizer, frames: Frames, n: int, steps: int, lr: float = 1e-5, every: int = 100,
+            seed: int = 0) -> list[dict]:
+    """DFNet_dm's feature-matching steps (batch 1) on ``n`` evenly spread ``frames`` only: their mean L_dm and
+    median pose error every ``every`` steps (the frames it trains on, so this measures the loss, not
+    generalisation)."""
+    model, extractor = load_dfnet(loc.run, "cpu"), load_dfnet(loc.run, "cpu")
+    freeze(extractor)
+    mc = MatchingConfig(render_scale=loc.refine_config.matching.render_scale)
+    sub = torch.linspace(0, len(frames) - 1, n).round().long()
+    model.train()
+    freeze_batchnorm(model)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=lr)
+    g = torch.Generator().manual_seed(seed)
+
+    def record(step: int) -> dict:
+        model.eval()
+        with torch.no_grad():
+            loss = float(batch_loss(model, extractor, loc.renderer, frames, sub, mc).mean())
+            err = medians(predicted_pose(model, frames.images[sub]), frames.world_from_cam[sub])
+        model.train()
+        freeze_batchnorm(model)
+        return {"step": step, "loss": round(loss, 4), "median": err}
+
+    curve = [record(0)]
+    for step in range(1, steps + 1):
+        finetune_step(model, extractor, loc.renderer, frames, sub[torch.randint(n, (1,), generator=g)], mc, opt,
+                      params)
+        if step % every == 0:
+            curve.append(record(step))
+    return curve
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dfnet", type=Path, required=True)
@@ -84,6 +130,11 @@ def main() -> None:
     ap.add_argument("--refine-steps", type=int, default=50)
     ap.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the pose-loss fine-tuning")
     ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--fit-frames", type=int, default=8, help="frames of the L_dm fitting check")
+    ap.add_argument("--fit-steps", type=int, default=400, help="DFNet_dm steps of the L_dm fitting check")
+    ap.add_argument("--section", default="dm-ceiling", help="docs section (and bench-SECTION.json) to write")
+    ap.add_argument("--title", default="", help="what the runs are, appended to the section heading")
+    ap.add_argument("--note", default="", help="where the runs come from, printed with the results")
     a = ap.parse_args()
     torch.set_num_threads(1)
     t0 = time.process_time()
@@ -97,11 +148,16 @@ def main() -> None:
            "pseudo_labels": medians(labels, unlabeled.world_from_cam),
            "pseudo": fine_tune_on(a.dfnet, unlabeled, labels, test, a.lr, a.epochs),
            "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam, test, a.lr, a.epochs),
+           "fit": fit_few(loc, unlabeled, a.fit_frames, a.fit_steps),
            "cpu_s": round(time.process_time() - t0)}
     cmd = (f"python -m bench.dm_ceiling --dfnet {a.dfnet} --nerf {a.nerf} --scene {a.scene} --refine-steps "
-           f"{a.refine_steps} --lr {a.lr:g} --epochs {a.epochs}")
-    lines = ["## Fine-tuning on the unlabeled sequence: what it can reach at most", "",
-             f"Command: `{cmd}`. Machine: {res['machine']}; one thread, {res['cpu_s']} CPU-s. The DFNet run's pose "
+           f"{a.refine_steps} --lr {a.lr:g} --epochs {a.epochs}"
+           + (f" --section {a.section}" if a.section != "dm-ceiling" else "")
+           + (f" --title {quoted(a.title)}" if a.title else ""))
+    lines = ["## Fine-tuning on the unlabeled sequence: what it can reach at most" + (f" ({a.title})" if a.title
+                                                                                     else ""), "",
+             f"Command: `{cmd}`.{(' ' + a.note) if a.note else ''}",
+             f"Machine: {res['machine']}; one thread, {res['cpu_s']} CPU-s. The DFNet run's pose "
              f"regressor (BatchNorm frozen) fine-tuned on the {len(unlabeled)} unlabeled frames with the pose loss "
              f"(Adam {a.lr:g}, batch 4) toward pseudo-labels from {a.refine_steps} steps of photometric "
              "refinement, or toward their true poses (which the clean protocol never has). Unlabeled median "
@@ -111,9 +167,13 @@ def main() -> None:
     for p, t in zip(res["pseudo"], res["true"], strict=True):
         lines.append(f"| {p['epoch']} | {p['test'][0]:.3f} m / {p['test'][1]:.2f}° | "
                      f"{t['test'][0]:.3f} m / {t['test'][1]:.2f}° |")
+    lines += ["", f"L_dm fitting check: DFNet_dm's own steps (feature matching, Adam 1e-5, batch 1) on "
+              f"{a.fit_frames} unlabeled frames only; their mean L_dm and median error as it fits them.", "",
+              "| step | L_dm | median error |", "|---|---|---|"]
+    lines += [f"| {f['step']} | {f['loss']:.4f} | {f['median'][0]:.3f} m / {f['median'][1]:.2f}° |" for f in res["fit"]]
     md = "\n".join(lines)
     print(md)
-    write_section("dm-ceiling", md, res)
+    write_section(a.section, md, res)
 
 
 if __name__ == "__main__":

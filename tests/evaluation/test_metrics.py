@@ -1,6 +1,7 @@
 import pytest
+import torch
 
-from dfnet.evaluation.metrics import summarize_errors, threshold_key
+from dfnet.evaluation.metrics import error_medians, summarize_errors, threshold_key
 
 
 def test_summary_hand_computed():
@@ -14,3 +15,10 @@ def test_summary_hand_computed():
 
 def test_threshold_keys():
     assert threshold_key(0.05, 5) == "5cm_5deg" and threshold_key(5.0, 10) == "5m_10deg"
+
+
+def test_medians_of_tensors_average_the_two_middle_values():
+    # torch.median would give the lower middle values, 0.04 m and 3 deg
+    t, r = torch.tensor([1.0, 0.01, 0.2, 0.04]), torch.tensor([20.0, 1.0, 3.0, 6.0])
+    assert error_medians(t, r) == pytest.approx((0.12, 4.5))
+    assert error_medians([0.3, 0.1, 0.2], [3.0, 1.0, 2.0]) == pytest.approx((0.2, 2.0))

@@ -16,6 +16,16 @@ def threshold_key(t_m: float, r_deg: float) -> str:
     return f"{t}_{r_deg:g}deg"
 
 
+def error_medians(t_err_m, r_err_deg) -> tuple[float, float]:
+    """Median translation and rotation errors the way the field's tables take them: for an even count, the
+    mean of the two middle values (numpy's median; ``torch.median`` returns the lower one). Arrays or tensors."""
+    def med(x) -> float:
+        x = x.detach().cpu().numpy() if hasattr(x, "detach") else x
+        return float(np.median(np.asarray(x, dtype=np.float64)))
+
+    return med(t_err_m), med(r_err_deg)
+
+
 def summarize_errors(t_err_m, r_err_deg, *, outdoor: bool = False) -> dict:
     """Median/mean translation (m) and rotation (deg) errors, share of frames within each threshold, n.
 
@@ -30,9 +40,10 @@ def summarize_errors(t_err_m, r_err_deg, *, outdoor: bool = False) -> dict:
         raise ValueError("no frames to summarise")
     thresholds = INDOOR_THRESHOLDS + (OUTDOOR_THRESHOLDS if outdoor else ())
     acc = {threshold_key(tm, rd): float(np.mean((t <= tm) & (r <= rd))) for tm, rd in thresholds}
+    median_t, median_r = error_medians(t, r)
     return {
-        "median_t_m": float(np.median(t)),
-        "median_r_deg": float(np.median(r)),
+        "median_t_m": median_t,
+        "median_r_deg": median_r,
         "mean_t_m": float(np.mean(t)),
         "mean_r_deg": float(np.mean(r)),
         "acc": acc,

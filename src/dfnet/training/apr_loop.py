@@ -9,6 +9,7 @@ import torch
 from torch import Tensor
 
 from dfnet.errors import TrainingDiverged
+from dfnet.evaluation.metrics import error_medians
 from dfnet.geometry import pose12_from_matrix, pose_errors
 from dfnet.models.dfnet import DFNet
 from dfnet.training.apr_config import DfnetTrainConfig
@@ -126,6 +127,5 @@ def validate(model: DFNet, images: Tensor, poses: Tensor, batch: int = 32) -> di
     model.eval()
     preds = torch.cat([model.predict_pose(images[i:i + batch]) for i in range(0, len(images), batch)])
     gt = pose12_from_matrix(poses)
-    t_err, r_err = pose_errors(preds, gt)
-    return {"val_loss": float(pose_loss(preds, gt)), "val_median_t": float(t_err.median()),
-            "val_median_r": float(r_err.median())}
+    median_t, median_r = error_medians(*pose_errors(preds, gt))
+    return {"val_loss": float(pose_loss(preds, gt)), "val_median_t": median_t, "val_median_r": median_r}
