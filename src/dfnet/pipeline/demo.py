@@ -153,9 +153,9 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
               dfn / "model.pt"),
         Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", cfg.finetune_minutes * 60 + 5, dm_stage,
               dm / "model.pt"),
-        Stage("eval", "evaluate every model (with and without refinement)", 30 + 40 * scale * cfg.refine_steps / 10,
+        Stage("eval", "evaluate every model (with and without refinement)", 10 + 45 * scale * cfg.refine_steps / 10,
               evaluate),
-        Stage("report", "write the report", 30, report),
+        Stage("report", "write the report", 10, report),
     ]
     return stages
 
