@@ -49,7 +49,7 @@ class DemoConfig:
     """Budget of the baseline and of DFNet each (the same). On CPU the baseline's is CPU time on its one core
     (it stops early, after about 3.4 minutes), DFNet's wall time with every core (about 6 one-core minutes
     of training: DFNet / baseline median translation went from 1.02 at 5 one-core minutes to 0.85 at 6,
-    one run each)."""
+    one run each; two fresh-clone demos with this layout gave 0.86 and 0.94)."""
     finetune_minutes: float = 0.75
     """DFNet_dm fine-tuning budget (the held-out matching loss was lowest at about half a minute of 1)."""
     refine_steps: int = 10
