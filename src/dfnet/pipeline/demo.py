@@ -16,6 +16,7 @@ cores would only have ended it sooner.
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -90,6 +91,10 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     def resumable(run_dir: Path, resume: bool) -> bool:
         return resume and (run_dir / "checkpoint.pt").is_file()
 
+    def finished(apr_run: Path) -> bool:
+        metrics = apr_run / "metrics.json"
+        return metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
+
     def make(resume: bool) -> dict:
         if not (scene / "TrainSplit.txt").is_file():
             make_scene(scene, height=cfg.height, width=cfg.width, n_train=cfg.n_train, n_test=cfg.n_test,
@@ -98,15 +103,15 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
 
     def maps_and_baseline(resume: bool) -> dict:
         together = side_by_side_possible(device)
-        jobs = []
-        if not (nerf / "model.pt").is_file():
-            jobs.append(partial(train_nerf, scene, nerf, nerf_preset("synthetic", minutes=cfg.nerf_minutes),
-                                resume=resumable(nerf, resume), device=device, progress=progress and not together))
-        if not (base / "metrics.json").is_file():
+        # a NeRF run writes model.pt at every periodic checkpoint, so only its own resume knows whether it is
+        # done (resuming a finished one returns at once); a DFNet run's metrics.json also ends an interrupted run
+        jobs = [partial(train_nerf, scene, nerf, nerf_preset("synthetic", minutes=cfg.nerf_minutes),
+                        resume=resumable(nerf, resume), device=device, progress=progress and not together)]
+        if not finished(base):
             config = dataclasses.replace(baseline_cfg, budget_clock="process") if together else baseline_cfg
             jobs.append(partial(train_dfnet, scene, None, base, config, resume=resumable(base, resume), device=device,
                                 progress=progress and not together))
-        if cfg.nerfw_minutes > 0 and not (nerfw / "model.pt").is_file():  # last: on CPU it waits for a free core
+        if cfg.nerfw_minutes > 0:  # last: on CPU it waits for a free core
             jobs.append(partial(train_nerf, scene, nerfw,
                                 nerf_preset("synthetic", minutes=cfg.nerfw_minutes, appearance="frame"),
                                 resume=resumable(nerfw, resume), device=device, progress=progress and not together))
