@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import platform
 import re
+import shlex
 from pathlib import Path
 
 import torch
@@ -12,6 +13,26 @@ import torch
 from dfnet.atomic import atomic_write_json, atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def command_line(module: str, argv: list[str], drop: tuple[str, ...] = ()) -> str:
+    """``python -m MODULE ARGS`` as typed, without the options in ``drop`` and their values (notes printed
+    beside the command). An argument holding a single quote is shown in double quotes (easier to read)."""
+    args, skip = [], False
+    for x in argv:
+        if skip:
+            skip = False
+        elif x in drop:
+            skip = True
+        elif not x.startswith(tuple(f"{d}=" for d in drop)):
+            args.append(x)
+    return " ".join(["python", "-m", module, *map(_quoted, args)])
+
+
+def _quoted(arg: str) -> str:
+    if "'" in arg and not any(c in arg for c in '"$`\\'):
+        return f'"{arg}"'
+    return shlex.quote(arg)
 
 
 def machine() -> str:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import shlex
 import sys
 import time
 from functools import partial
@@ -27,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from bench._report import ROOT, machine, write_section
+from bench._report import ROOT, command_line, machine, write_section
 from bench.dm_curves import monotone_prefix, offset_losses, plot_curves
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
@@ -225,7 +224,7 @@ def main() -> None:
     dfnet = a.dfnet or ensure_dfnet(scene, nerf, work / "dfnet", a.dfnet_minutes)
     res: dict = {"machine": machine(), "minutes": a.minutes, "clock": a.clock, "load_note": a.load_note,
                  "ablation_names": ABLATION,
-                 "command": "python -m bench.dm " + " ".join(shlex.quote(x) for x in _argv_without_note(sys.argv[1:])),
+                 "command": command_line("bench.dm", sys.argv[1:], drop=("--load-note",)),
                  "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
 
     log("loss-vs-offset curves")
@@ -292,19 +291,6 @@ def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50), 
     jobs = [partial(refine_gains, run, scene, n_frames, steps, REFINE_CONFIGS) for run in runs.values()]
     done = run_side_by_side(jobs, threads=1, workers=parallel)
     return dict(zip(runs, done, strict=True))
-
-
-def _argv_without_note(argv: list[str]) -> list[str]:
-    """The command-line arguments without ``--load-note`` and its text (printed beside the command)."""
-    out, skip = [], False
-    for x in argv:
-        if skip:
-            skip = False
-        elif x == "--load-note":
-            skip = True
-        elif not x.startswith("--load-note="):
-            out.append(x)
-    return out
 
 
 def _save(res: dict) -> None:

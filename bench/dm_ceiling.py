@@ -17,13 +17,13 @@ frames only, with the loss and the pose error of those same frames as it fits th
 from __future__ import annotations
 
 import argparse
-import shlex
+import sys
 import time
 from pathlib import Path
 
 import torch
 
-from bench._report import machine, write_section
+from bench._report import command_line, machine, write_section
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.localize import RunLocalizer
@@ -33,13 +33,6 @@ from dfnet.models.dfnet import load_dfnet
 from dfnet.training.finetune import batch_loss, finetune_step, freeze, freeze_batchnorm, predicted_pose
 from dfnet.training.matching import MatchingConfig
 from dfnet.training.refine import refine_config_for_run
-
-
-def quoted(arg: str) -> str:
-    """``arg`` as one shell word, in double quotes when it holds a single quote (easier to read)."""
-    if "'" in arg and not any(c in arg for c in '"$`\\'):
-        return f'"{arg}"'
-    return shlex.quote(arg)
 
 
 def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
@@ -150,10 +143,7 @@ def main() -> None:
            "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam, test, a.lr, a.epochs),
            "fit": fit_few(loc, unlabeled, a.fit_frames, a.fit_steps),
            "cpu_s": round(time.process_time() - t0)}
-    cmd = (f"python -m bench.dm_ceiling --dfnet {a.dfnet} --nerf {a.nerf} --scene {a.scene} --refine-steps "
-           f"{a.refine_steps} --lr {a.lr:g} --epochs {a.epochs}"
-           + (f" --section {a.section}" if a.section != "dm-ceiling" else "")
-           + (f" --title {quoted(a.title)}" if a.title else ""))
+    cmd = command_line("bench.dm_ceiling", sys.argv[1:], drop=("--note",))
     lines = ["## Fine-tuning on the unlabeled sequence: what it can reach at most" + (f" ({a.title})" if a.title
                                                                                      else ""), "",
              f"Command: `{cmd}`.{(' ' + a.note) if a.note else ''}",
