@@ -130,7 +130,8 @@ def _row(name: str, e: dict) -> str:
 
 
 def markdown(res: dict, cmd: str) -> str:
-    lines = ["## Direct feature matching (DFNet_dm, refinement, L_dm vs offset)", "",
+    title = f" ({res['title']})" if res.get("title") else ""
+    lines = [f"## Direct feature matching (DFNet_dm, refinement, L_dm vs offset){title}", "",
              f"Command: `{cmd}`. Machine: {res['machine']}. Synthetic scene, CPU preset, clean protocol "
              f"(unlabeled = the scene's third sequence; test never trained on). Fine-tuning budget "
              f"{res['minutes']} min of {res.get('clock', 'wall')} time each. {res.get('load_note', '')}", "",
@@ -162,7 +163,7 @@ def markdown(res: dict, cmd: str) -> str:
             lines.append(f"| {x['config']} | {x['steps']} | {x['median_t_m']:.3f} m / "
                          f"{x['median_r_deg']:.2f}° | {x['loss'][0]:.4f} -> {x['loss'][1]:.4f} | {x['ms_per_image']} |")
     c = res["curves"]
-    lines += ["", "### L_dm against pose offset (paper fig. 5)", "", "![loss vs offset](dm_offset_curve.png)", "",
+    lines += ["", "### L_dm against pose offset (paper fig. 5)", "", f"![loss vs offset]({curve_png(res).name})", "",
               f"Feature loss (per_channel) monotone up to {c['trans_m'][c['mono_upto']]} m and "
               f"{c['rot_deg'][c['mono_upto']]}° for every exposure: translation {c['monotone']['trans']}, "
               f"rotation {c['monotone']['rot']}."]
@@ -201,20 +202,21 @@ def main() -> None:
                     help="reuse the refinement tables of docs/bench-dm.json when they are of the same DFNet run")
     ap.add_argument("--refine-only", action="store_true",
                     help="rerun only the refinement tables on the runs of the saved results")
+    ap.add_argument("--section", default="dm", help="docs section (and bench-SECTION.json) to write")
+    ap.add_argument("--title", default="", help="what the runs are, appended to the section heading")
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
     if a.refine_only:
-        res = json.loads((ROOT / "docs" / "bench-dm.json").read_text())
+        res = json.loads(results_json(a.section).read_text())
         res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps), a.parallel)
         res["refine_load_note"] = a.load_note
-        res["refine_command"] = (f"python -m bench.dm --refine-only --refine-frames {a.refine_frames} "
-                                 f"--refine-steps {' '.join(map(str, a.refine_steps))}")
+        res["refine_command"] = command_line("bench.dm", sys.argv[1:], drop=("--load-note", "--title"))
         _save(res)
         return
     if a.quick:
         a.minutes, a.nerf_minutes, a.dfnet_minutes, a.refine_frames = 0.2, 0.5, 0.3, 4
-    saved = ROOT / "docs" / "bench-dm.json"
+    saved = results_json(a.section)
     prev = json.loads(saved.read_text()) if a.keep_refine and saved.exists() else {}  # before it is rewritten
     work = a.work
     work.mkdir(parents=True, exist_ok=True)
@@ -222,9 +224,10 @@ def main() -> None:
     scene = a.scene or ensure_scene(work, a.quick)
     nerf = a.nerf or ensure_nerf(scene, work / "nerf-h", "histogram", a.nerf_minutes)
     dfnet = a.dfnet or ensure_dfnet(scene, nerf, work / "dfnet", a.dfnet_minutes)
-    res: dict = {"machine": machine(), "minutes": a.minutes, "clock": a.clock, "load_note": a.load_note,
+    res: dict = {"section": a.section, "title": a.title,
+                 "machine": machine(), "minutes": a.minutes, "clock": a.clock, "load_note": a.load_note,
                  "ablation_names": ABLATION,
-                 "command": command_line("bench.dm", sys.argv[1:], drop=("--load-note",)),
+                 "command": command_line("bench.dm", sys.argv[1:], drop=("--load-note", "--title")),
                  "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
 
     log("loss-vs-offset curves")
@@ -238,8 +241,8 @@ def main() -> None:
 
     curves["monotone"] = {kind: all(monotone_prefix(curves[e]["feature per_channel"][kind], mono_upto)
                                     for e in EXPOSURES) for kind in ("trans", "rot")}
-    plot_curves(curves, ROOT / "docs" / "dm_offset_curve.png")
     res["curves"] = curves
+    plot_curves(curves, curve_png(res))
     res["dfnet"] = {"test": errors_on(dfnet, scene, "test"), "unlabeled": errors_on(dfnet, scene, "unlabeled")}
     log(f"DFNet: {res['dfnet']}")
 
@@ -293,9 +296,19 @@ def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50), 
     return dict(zip(runs, done, strict=True))
 
 
+def results_json(section: str) -> Path:
+    return ROOT / "docs" / f"bench-{section}.json"
+
+
+def curve_png(res: dict) -> Path:
+    """docs/SECTION_offset_curve.png (docs/dm_offset_curve.png for the ``dm`` section)."""
+    return ROOT / "docs" / f"{res.get('section', 'dm')}_offset_curve.png"
+
+
 def _save(res: dict) -> None:
     if "curves" in res and "dfnet" in res:
-        write_section("dm", markdown(res, res.get("command", f"python -m bench.dm --minutes {res['minutes']}")), res)
+        cmd = res.get("command", f"python -m bench.dm --minutes {res['minutes']}")
+        write_section(res.get("section", "dm"), markdown(res, cmd), res)
 
 
 if __name__ == "__main__":

@@ -16,9 +16,10 @@ class TrainOptions:
     data: Path = arg(help="dataset folder (any supported layout)", positional=True)
     out: Path = arg(help="output run folder")
     nerf: Path | None = arg(None, help="NeRF-H run to render pairs and RVS views with (not needed by the baseline)")
-    preset: Literal["auto", "7scenes", "cambridge", "synthetic"] = arg(
+    preset: Literal["auto", "7scenes", "cambridge", "synthetic", "synthetic-imagenet"] = arg(
         "auto", help="starting settings: auto = synthetic for a 'dfnet make-scene' folder, cambridge for "
-                     "Cambridge layouts, else 7scenes (then the flags below)")
+                     "Cambridge layouts, else 7scenes (then the flags below); synthetic-imagenet = synthetic "
+                     "with the exact VGG16 for ImageNet weights")
     backbone: Literal["vgg16", "efficientnet_b0"] | None = arg(None, help="backbone network")
     weights: str | None = arg(None, help="initial weights: imagenet, random or a local state-dict file")
     triplet: Literal["mining", "plain", "mse", "none"] | None = arg(

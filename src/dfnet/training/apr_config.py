@@ -136,6 +136,12 @@ PRESETS: dict[str, DfnetTrainConfig] = {
                                   early_stop_patience=40, epochs=400,
                                   minutes=2.0, checkpoint_every_s=30.0),
 }
+# The CPU preset with the exact VGG16 (and the paper's 64 / 128 feature-head channels), for ImageNet weights:
+# torchvision's cache, or a local file via --weights (bench.imagenet_vgg16 makes one on a machine that
+# reaches PyPI only). The paper's rate 1e-4: the 5e-4 above is for random init. About 12x the synthetic
+# preset's step time (1 s against 86 ms, batch 4, two threads).
+PRESETS["synthetic-imagenet"] = replace(PRESETS["synthetic"], width_mult=1.0, adapt_channels=64,
+                                        feature_channels=128, weights="imagenet", lr=1e-4)
 
 
 def preset(name: str, **overrides: Any) -> DfnetTrainConfig:
