@@ -85,6 +85,14 @@ def errors_on(run: Path, scene: Path, split: str) -> dict:
     return {k: s[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "n")}
 
 
+def run_summary(run: Path) -> dict:
+    """How a DFNet run was trained (its config.json and metrics.json), for the section's header."""
+    cfg = json.loads((run / "config.json").read_text())["config"]
+    m = json.loads((run / "metrics.json").read_text())
+    keys = ("backbone", "width_mult", "weights", "lr", "minutes", "budget_clock")
+    return {**{k: cfg[k] for k in keys}, "steps": m["steps"], "stop_reason": m["stop_reason"]}
+
+
 def _finetune(dfnet: Path, nerf: Path, scene: Path, out: Path, cfg: FinetuneConfig) -> None:
     log(f"fine-tuning {out.name}")
     finetune(dfnet, nerf, scene, out, cfg, resume=(out / "checkpoint.pt").exists())
@@ -129,12 +137,21 @@ def _row(name: str, e: dict) -> str:
     return f"| {name} | {med} | {e['mean_t_m']:.3f} m / {e['mean_r_deg']:.2f}° |"
 
 
+def _dfnet_line(r: dict | None) -> list[str]:
+    if not r:
+        return []
+    return [f"DFNet run: {r['backbone']} at width {r['width_mult']}, initial weights `{r['weights']}`, Adam "
+            f"{r['lr']:g}, {r['minutes']:g} min of {r['budget_clock']} time ({r['steps']} steps, stopped by "
+            f"{r['stop_reason']}).", ""]
+
+
 def markdown(res: dict, cmd: str) -> str:
     title = f" ({res['title']})" if res.get("title") else ""
     lines = [f"## Direct feature matching (DFNet_dm, refinement, L_dm vs offset){title}", "",
              f"Command: `{cmd}`. Machine: {res['machine']}. Synthetic scene, CPU preset, clean protocol "
              f"(unlabeled = the scene's third sequence; test never trained on). Fine-tuning budget "
              f"{res['minutes']} min of {res.get('clock', 'wall')} time each. {res.get('load_note', '')}", "",
+             *_dfnet_line(res.get("dfnet_run")),
              "### Table 4(b)-style ablation (test sequence; median and mean)", "",
              "| method | median | mean |", "|---|---|---|"]
     lines.append(_row("DFNet", res["dfnet"]["test"]))
@@ -146,6 +163,13 @@ def markdown(res: dict, cmd: str) -> str:
     for key, name in res["ablation_names"].items():
         if key in res["finetune"]:
             lines.append(_row(name, res["finetune"][key]["unlabeled"]))
+    lines += ["", "Held-out matching loss (the selection signal) at step 0 and at the selected step:", "",
+              "| method | steps | held-out loss | selected step |", "|---|---|---|---|"]
+    for key, name in res["ablation_names"].items():
+        if key in res["finetune"]:
+            f = res["finetune"][key]
+            lines.append(f"| {name} | {f['steps']} | {f['holdout_loss'][0]:.4f} -> {f['holdout_loss'][1]:.4f} | "
+                         f"{f['best_step']} |")
     lines += ["", "### Table 6(a)-style feature levels (test)", "", "| levels | median | mean |", "|---|---|---|"]
     for key, name in (("feature", "F"), ("levels01", "F+M"), ("levels012", "F+M+C")):
         if key in res["finetune"]:
@@ -244,6 +268,7 @@ def main() -> None:
     res["curves"] = curves
     plot_curves(curves, curve_png(res))
     res["dfnet"] = {"test": errors_on(dfnet, scene, "test"), "unlabeled": errors_on(dfnet, scene, "unlabeled")}
+    res["dfnet_run"] = run_summary(dfnet)
     log(f"DFNet: {res['dfnet']}")
 
     base = dataclasses.replace(PRESETS["cpu"], minutes=a.minutes, budget_clock=a.clock)
