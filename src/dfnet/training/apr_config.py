@@ -118,8 +118,9 @@ PRESETS: dict[str, DfnetTrainConfig] = {
     "cambridge": DfnetTrainConfig(input_hw=(240, 427), render_hw=(60, 106), rvs_trans=3.0, rvs_rot_deg=7.5,
                                   rvs_d_max=1.0),
     # CPU preset: the same VGG16 topology at a quarter of the channels (feature heads at 1/8: 8 -> 16),
-    # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (no
-    # ImageNet weights offline), schedules scaled to the few tens of epochs CPU minutes allow, and RVS over
+    # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (ImageNet
+    # weights exist only for the full width, 12x slower per step: synthetic-imagenet below), schedules scaled
+    # to the few tens of epochs CPU minutes allow, and RVS over
     # +-0.3 m / +-20 deg: the synthetic test trajectory leaves the training one by more than 7-Scenes' does
     # (measured at 4 CPU-minutes on the 200-frame scene: 0.77 m / 18.3 deg with these ranges against
     # 0.85 m / 17.0 deg with 0.2 m / 10 deg). Learning rate 5e-4, not the paper's 1e-4: from random init
