@@ -17,7 +17,15 @@ from dfnet.data.synthetic.exposure import TEST_EXPOSURE, TRAIN_EXPOSURE, apply_e
 from dfnet.data.synthetic.layout import ROOM_HI, ROOM_LO, Box, Cylinder, Sphere, default_layout
 from dfnet.data.synthetic.noise import NoiseBank
 from dfnet.data.synthetic.render import render_frames, render_rays
-from dfnet.data.synthetic.trajectory import TEST_VISIT, UNLABELED_VISIT, look_rotation
+from dfnet.data.synthetic.trajectory import (
+    TEST_VISIT,
+    TRAIN_PATH,
+    UNLABELED_VISIT,
+    Revisit,
+    follow_path,
+    look_rotation,
+    revisit_path,
+)
 from dfnet.data.synthetic.writer import format_7scenes_number, scene_assets, sequence_poses
 from dfnet.errors import ConfigError
 
@@ -205,6 +213,34 @@ def test_test_views_revisit_the_route_without_repeating_it(seed: int):
         assert np.median(ang.min(1)) >= 1.0
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_unlabeled_walk_along_the_test_walk(seed: int):
+    from dfnet.data.synthetic.writer import UNLABELED_WALKS
+
+    test = sequence_poses(100, 2, TEST_VISIT, seed)
+
+    def nearest_to_test(walk: str) -> np.ndarray:
+        query = sequence_poses(100, 3, UNLABELED_WALKS[walk], seed)
+        return np.linalg.norm(test[:, None, :3, 3] - query[None, :, :3, 3], axis=-1).min(1)
+
+    along, route = nearest_to_test("test"), nearest_to_test("route")
+    assert np.median(along) < np.median(route)  # nearer the test walk ...
+    assert along.min() > 1e-3  # ... at other poses
+    # with no offsets of its own, the follower stays on the leader's displaced path (a dense copy of the test walk)
+    def rng(number: int) -> np.random.Generator:  # the writer's draws of the route (1) and the test walk (2)
+        return np.random.default_rng([seed, number, 1])
+
+    on_path = follow_path(100, TRAIN_PATH, rng(1), TEST_VISIT, rng(2), Revisit(0, 0, 0, 0, start=0.5), rng(3))
+    dense = revisit_path(20000, TRAIN_PATH, rng(1), TEST_VISIT, rng(2))
+    gap = np.linalg.norm(on_path[:, None, :3, 3] - dense[None, :, :3, 3], axis=-1)
+    j = gap.argmin(1)
+    assert gap.min(1).max() < 2e-3
+    cos = (np.einsum("nij,nij->n", on_path[:, :3, :3], dense[j, :3, :3]) - 1) / 2
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
+    assert np.array_equal(sequence_poses(100, 3, UNLABELED_WALKS["route"], seed),
+                          sequence_poses(100, 3, UNLABELED_VISIT, seed))
+
+
 def test_recorded_test_to_train_distance(scene: Path):
     train, test = _poses(scene, "seq-01")[:, :3, 3], _poses(scene, "seq-02")[:, :3, 3]
     d = np.linalg.norm(test[:, None] - train[None], axis=-1).min(1)
@@ -290,6 +326,6 @@ def test_cli_make_scene(tmp_path: Path, capsys):
     assert code == 0
     meta = _meta(tmp_path / "cli")
     assert meta["settings"] == {"height": 12, "width": 16, "n_train": 3, "n_test": 2, "n_unlabeled": 1, "seed": 5,
-                                "transient_fraction": 0.15}
+                                "transient_fraction": 0.15, "unlabeled_walk": "route"}
     assert main(["make-scene", str(tmp_path / "cli"), "--height", "12", "--width", "16"]) == 2
     assert "exists" in capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 from dfnet.cli.args import arg
 from dfnet.cli.main import Command
@@ -25,6 +26,10 @@ class MakeSceneOptions:
     """Frames in the unlabeled sequence."""
     seed: int = arg(0, help="random seed (textures, paths, exposure, transients)")
     """Random seed."""
+    unlabeled_walk: Literal["route", "test"] = arg(
+        "route", help="the unlabeled sequence's walk: another revisit of the training route, or along the test "
+                      "walk's path a few cm off it (covering the test area at other poses)")
+    """Walk of the unlabeled sequence."""
     overwrite: bool = arg(False, help="replace an existing non-empty OUT")
     """Replace an existing folder."""
     device: str | None = arg(None, help="torch device for the ray caster (default: CUDA when present); "
@@ -42,7 +47,8 @@ def run_make_scene(opts: MakeSceneOptions) -> int:
     total = opts.n_train + opts.n_test + opts.n_unlabeled
     with tqdm(total=total, unit="frame", desc="make-scene") as bar:
         out = make_scene(opts.out, height=opts.height, width=opts.width, n_train=opts.n_train, n_test=opts.n_test,
-                         n_unlabeled=opts.n_unlabeled, seed=opts.seed, overwrite=opts.overwrite, device=opts.device,
+                         n_unlabeled=opts.n_unlabeled, seed=opts.seed, unlabeled_walk=opts.unlabeled_walk,
+                         overwrite=opts.overwrite, device=opts.device,
                          threads=opts.threads,
                          progress=bar.update)
     print(out)

@@ -103,19 +103,47 @@ class Revisit:
     """Where on the route (fraction) the walk starts."""
 
 
-def revisit_path(n: int, route: PathSpec, route_rng: np.random.Generator, visit: Revisit,
-                 rng: np.random.Generator) -> np.ndarray:
-    """``n`` poses (n, 4, 4) walking once more along the route that ``camera_path(., route, route_rng)``
-    follows (same phases), per ``visit``; the offsets and pace are drawn from ``rng``."""
-    ph = _phases(route_rng)
-    t = np.arange(n, dtype=np.float64) / n
-    u = visit.start + t + visit.pace * np.sin(2 * math.pi * 2 * t + rng.uniform(0, 2 * math.pi))
+def _walk(visit: Revisit, rng: np.random.Generator):
+    """The walk ``visit`` with draws from ``rng``, as two functions of sequence time t (cycles, array):
+    route position u(t) and offsets (len(t), 5). The draws do not depend on the number of frames."""
+    pace_phase = rng.uniform(0, 2 * math.pi)
     amp = np.array([visit.offset_m, visit.offset_m, visit.height_m, math.radians(visit.yaw_deg),
                     math.radians(visit.pitch_deg)])
     freq = rng.integers(visit.cycles[0], visit.cycles[1] + 1, size=(5, 2))
     phase = rng.uniform(0, 2 * math.pi, size=(5, 2))
-    waves = np.sin(2 * math.pi * freq[None] * t[:, None, None] + phase[None]).sum(-1) / math.sqrt(2.0)
-    return _route_poses(u, route, ph, waves * amp)
+
+    def position(t: np.ndarray) -> np.ndarray:
+        return visit.start + t + visit.pace * np.sin(2 * math.pi * 2 * t + pace_phase)
+
+    def offsets(t: np.ndarray) -> np.ndarray:
+        waves = np.sin(2 * math.pi * freq[None] * t[:, None, None] + phase[None]).sum(-1) / math.sqrt(2.0)
+        return waves * amp
+
+    return position, offsets
+
+
+def revisit_path(n: int, route: PathSpec, route_rng: np.random.Generator, visit: Revisit,
+                 rng: np.random.Generator) -> np.ndarray:
+    """``n`` poses (n, 4, 4) walking once more along the route that ``camera_path(., route, route_rng)``
+    follows (same phases), per ``visit``; the offsets and pace are drawn from ``rng``."""
+    position, offsets = _walk(visit, rng)
+    t = np.arange(n, dtype=np.float64) / n
+    return _route_poses(position(t), route, _phases(route_rng), offsets(t))
+
+
+def follow_path(n: int, route: PathSpec, route_rng: np.random.Generator, leader: Revisit,
+                leader_rng: np.random.Generator, visit: Revisit, rng: np.random.Generator) -> np.ndarray:
+    """``n`` poses (n, 4, 4) walking along the displaced path of the walk ``leader`` (drawn from
+    ``leader_rng``, as :func:`revisit_path` draws it) rather than along the route: wherever this walk is on
+    the route, it takes the leader's offset there, plus small offsets of its own (``visit``, drawn from
+    ``rng``, which also gives its start and pace). So it covers the area the leader covers, at other poses."""
+    lead_position, lead_offsets = _walk(leader, leader_rng)
+    position, offsets = _walk(visit, rng)
+    grid = np.linspace(-0.5, 1.5, 20001)  # the leader's route position is monotone in its time (pace < 1)
+    t = np.arange(n, dtype=np.float64) / n
+    u = position(t)
+    t_lead = np.interp(np.mod(u - leader.start, 1.0) + leader.start, lead_position(grid), grid)
+    return _route_poses(u, route, _phases(route_rng), lead_offsets(t_lead) + offsets(t))
 
 
 TRAIN_PATH = PathSpec(freq=(4, 5), amp=(1.3, 0.95), turns=7.0)
@@ -125,6 +153,9 @@ TEST_VISIT = Revisit(offset_m=0.2, height_m=0.1, yaw_deg=12.0, pitch_deg=6.0)
 training pose, by t + 0.02 r: 0.2 m / 5 deg, close to a 7-Scenes test sequence against its training frames)."""
 UNLABELED_VISIT = Revisit(offset_m=0.2, height_m=0.1, yaw_deg=12.0, pitch_deg=6.0, start=0.5)
 """The unlabeled sequence for semi-supervised fine-tuning: a third walk, started half-way along the route."""
+UNLABELED_NEAR_TEST = Revisit(offset_m=0.05, height_m=0.03, yaw_deg=3.0, pitch_deg=2.0, start=0.5)
+"""The unlabeled sequence of ``make_scene(unlabeled_walk="test")``: a walk along the test walk's displaced
+path (:func:`follow_path`), started half-way, a few centimetres and degrees off it."""
 
 
 def nearest_distances(query_N3: np.ndarray, ref_M3: np.ndarray) -> np.ndarray:

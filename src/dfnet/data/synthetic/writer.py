@@ -20,7 +20,9 @@ import shutil
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -34,8 +36,11 @@ from dfnet.data.synthetic.shadows import build_shadow_map
 from dfnet.data.synthetic.trajectory import (
     TEST_VISIT,
     TRAIN_PATH,
+    UNLABELED_NEAR_TEST,
     UNLABELED_VISIT,
+    Revisit,
     camera_path,
+    follow_path,
     nearest_distances,
     revisit_path,
 )
@@ -53,11 +58,31 @@ SEQUENCES = (("train", "Train", 1, None, ex.TRAIN_EXPOSURE),
 exposure range) of each sequence."""
 
 
-def sequence_poses(n: int, number: int, visit, seed: int) -> np.ndarray:
-    """Camera-to-world poses (n, 4, 4) of sequence ``number``: the training route, or a revisit of it."""
+@dataclass(frozen=True)
+class Follow:
+    """A walk along the displaced path of sequence ``leader`` (a revisit), ``visit`` off it."""
+
+    leader: int
+    visit: Revisit
+
+
+UnlabeledWalk = Literal["route", "test"]
+UNLABELED_WALKS: dict[str, Revisit | Follow] = {"route": UNLABELED_VISIT, "test": Follow(2, UNLABELED_NEAR_TEST)}
+"""The unlabeled sequence's walk: 'route', another revisit of the training route (its offsets independent of
+the test walk's), or 'test', along the test walk's path a few centimetres off it (the area the test frames
+cover, at other poses)."""
+
+
+def sequence_poses(n: int, number: int, visit: Revisit | Follow | None, seed: int) -> np.ndarray:
+    """Camera-to-world poses (n, 4, 4) of sequence ``number``: the training route, a revisit of it, or a walk
+    along another sequence's revisit."""
     route_rng = np.random.default_rng([seed, 1, 1])
     if visit is None:
         return camera_path(n, TRAIN_PATH, route_rng)
+    if isinstance(visit, Follow):
+        leader = {num: v for _, _, num, v, _ in SEQUENCES}[visit.leader]
+        return follow_path(n, TRAIN_PATH, route_rng, leader, np.random.default_rng([seed, visit.leader, 1]),
+                           visit.visit, np.random.default_rng([seed, number, 1]))
     return revisit_path(n, TRAIN_PATH, route_rng, visit, np.random.default_rng([seed, number, 1]))
 
 
@@ -115,6 +140,7 @@ def make_scene(
     n_test: int = 100,
     n_unlabeled: int = 100,
     seed: int = 0,
+    unlabeled_walk: UnlabeledWalk = "route",
     overwrite: bool = False,
     device: str | torch.device | None = None,
     threads: int | None = 1,
@@ -126,15 +152,18 @@ def make_scene(
     default :func:`dfnet.device.pick_device`; CPU and CUDA may differ by one 8-bit level in rare
     pixels, from last-bit differences in float32 maths). ``out`` may be
     missing or an empty folder; an existing non-empty folder is replaced only with ``overwrite``.
-    ``progress`` is called with 1 after every written frame. ``threads`` caps torch's intra-op CPU
-    threads while rendering (restored afterwards; None keeps the current setting): the ray caster runs
-    many medium-sized ops, and on a shared, oversubscribed machine OpenMP's spinning threads made two
-    threads about 15x slower than one.
+    ``unlabeled_walk`` picks the unlabeled sequence's walk (:data:`UNLABELED_WALKS`); the train and test
+    sequences do not depend on it. ``progress`` is called with 1 after every written frame. ``threads`` caps
+    torch's intra-op CPU threads while rendering (restored afterwards; None keeps the current setting): the
+    ray caster runs many medium-sized ops, and on a shared, oversubscribed machine OpenMP's spinning threads
+    made two threads about 15x slower than one.
     """
     out = Path(out)
     if min(height, width) < 4 or min(n_train, n_test) < 1 or n_unlabeled < 0:
         raise ConfigError(f"make-scene: need height, width >= 4, n_train, n_test >= 1 (got {height}x{width}, "
                           f"{n_train}/{n_test}/{n_unlabeled})")
+    if unlabeled_walk not in UNLABELED_WALKS:
+        raise ConfigError(f"make-scene: unlabeled walk {unlabeled_walk!r}; expected one of {sorted(UNLABELED_WALKS)}")
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not overwrite)):
         raise ConfigError(f"{out}: exists and is not an empty folder; choose another path or pass overwrite")
     t0 = time.perf_counter()
@@ -146,7 +175,7 @@ def make_scene(
         if threads is not None and dev.type == "cpu":
             torch.set_num_threads(threads)
         info = _build(tmp, height, width, {"train": n_train, "test": n_test, "unlabeled": n_unlabeled}, seed,
-                      dev, progress)
+                      unlabeled_walk, dev, progress)
         (tmp / "scene.json").write_text(json.dumps(info, indent=1) + "\n")
         os.chmod(tmp, 0o755)
         if out.exists():
@@ -173,7 +202,8 @@ def scene_assets(seed: int, height: int, device: str | torch.device = "cpu"):
     return prims, bank, maps
 
 
-def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: int, device, progress) -> dict:
+def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: int, unlabeled_walk: str, device,
+           progress) -> dict:
     f = 585.0 * width / 640.0
     intr = (f, f, width / 2.0, height / 2.0)
     (root / "camera-intrinsics.txt").write_text(intrinsics_text(*intr))
@@ -184,7 +214,7 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
         if n == 0:
             continue
         (root / f"{prefix}Split.txt").write_text(f"sequence{number}\n")
-        poses = sequence_poses(n, number, visit, seed)
+        poses = sequence_poses(n, number, UNLABELED_WALKS[unlabeled_walk] if split == "unlabeled" else visit, seed)
         gains, gammas = ex.exposure_schedule(n, exp_range, np.random.default_rng([seed, number, 2]))
         tr = ex.draw_transients(n, TRANSIENT_FRACTION, np.random.default_rng([seed, number, 3]))
         folder = f"seq-{number:02d}"
@@ -210,7 +240,8 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
         "generator": "dfnet.data.synthetic",
         "format_version": 1,
         "settings": {"height": height, "width": width, "n_train": counts["train"], "n_test": counts["test"],
-                     "n_unlabeled": counts["unlabeled"], "seed": seed, "transient_fraction": TRANSIENT_FRACTION},
+                     "n_unlabeled": counts["unlabeled"], "seed": seed, "transient_fraction": TRANSIENT_FRACTION,
+                     "unlabeled_walk": unlabeled_walk},
         "intrinsics": {"fx": intr[0], "fy": intr[1], "cx": intr[2], "cy": intr[3]},
         "world": "metres, z up, floor at z=0; poses camera-to-world with OpenCV camera axes",
         "room": {"lo": list(ROOM_LO), "hi": list(ROOM_HI)},
