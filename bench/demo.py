@@ -8,6 +8,7 @@ A finished demo folder is only read again (every stage is recorded as done in it
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 
@@ -20,14 +21,20 @@ def main(argv=None) -> None:
     p.add_argument("--out", nargs="+", default=["demo-out"], help="demo folders (several: one table each, "
                    "e.g. repeated fresh-clone runs)")
     p.add_argument("--note", default="", help="how the demo folders were made, printed with the results")
+    p.add_argument("--unlabeled-walk", choices=["route", "test"], default=DEMO_PRESETS["full"].unlabeled_walk,
+                   help="the demo's unlabeled walk (DemoConfig.unlabeled_walk) the folders were made with")
+    p.add_argument("--section", default="demo", help="docs section (and bench-SECTION.json) to write")
+    p.add_argument("--title", default="", help="what the runs are, appended to the section heading")
     a = p.parse_args(argv)
-    cfg = DEMO_PRESETS["full"]
-    md = (f"## Full demo (`make demo`, i.e. `dfnet demo`)\nMachine: {machine()} "
+    cfg = dataclasses.replace(DEMO_PRESETS["full"], unlabeled_walk=a.unlabeled_walk)
+    title = f" ({a.title})" if a.title else ""
+    md = (f"## Full demo (`make demo`, i.e. `dfnet demo`){title}\nMachine: {machine()} "
           f"(OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}).{(' ' + a.note) if a.note else ''}\n\n"
           f"Settings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min (then the frame-code NeRF-W, "
           f"{cfg.nerfw_minutes:g} min) on one core beside the baseline ({cfg.apr_minutes:g} CPU-min); DFNet "
           f"{cfg.apr_minutes:g} min on both cores; DFNet_dm {cfg.finetune_minutes:g} min; refinement "
-          f"{cfg.refine_steps} steps. Test sequence of the synthetic room (100 frames).\n")
+          f"{cfg.refine_steps} steps; unlabeled walk '{cfg.unlabeled_walk}'. Test sequence of the synthetic room "
+          f"(100 frames).\n")
     runs = []
     for i, out in enumerate(a.out, 1):
         res = run_demo(out, cfg, progress=False)
@@ -37,7 +44,7 @@ def main(argv=None) -> None:
         md += (f"\n{f'Run {i}: p' if len(a.out) > 1 else 'P'}ipeline time {sum(seconds.values()):.0f} s ({times})."
                f"\n\n```\n{summary_table(res.results)}\n```\n")
         runs.append({"results": res.results, "stage_seconds": seconds})
-    write_section("demo", md, runs[0] if len(runs) == 1 else {"runs": runs})
+    write_section(a.section, md, runs[0] if len(runs) == 1 else {"runs": runs})
     print(md)
 
 

@@ -40,6 +40,11 @@ class DemoConfig:
     with RVS then refreshed every 2 epochs, 0.74 / 14.5 against 0.59 / 12.3)."""
     n_test: int = 100
     n_unlabeled: int = 100
+    unlabeled_walk: str = "route"
+    """Walk of the unlabeled sequence DFNet_dm fine-tunes on (``make_scene``'s ``unlabeled_walk``). 'test'
+    covers the test frames' area (on the 1000-frame scene, fine-tuning toward those frames' true poses reaches
+    0.68x / 0.62x DFNet's test median, against 0.96x for 'route'); one demo run with it is in the benchmarks
+    (section demo-unl-test: DFNet_dm's translation below DFNet's, its rotation not)."""
     nerf_minutes: float = 3.0
     """NeRF-H training budget (on CPU one core, beside the baseline: about as many steps as 1.9 minutes on
     two threads)."""
@@ -98,7 +103,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     def make(resume: bool) -> dict:
         if not (scene / "TrainSplit.txt").is_file():
             make_scene(scene, height=cfg.height, width=cfg.width, n_train=cfg.n_train, n_test=cfg.n_test,
-                       n_unlabeled=cfg.n_unlabeled, overwrite=True)
+                       n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, overwrite=True)
         return {"path": str(scene)}
 
     def maps_and_baseline(resume: bool) -> dict:
