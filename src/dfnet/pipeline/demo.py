@@ -20,6 +20,7 @@ import json
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
+from typing import Literal
 
 from dfnet.pipeline.parallel import run_side_by_side, side_by_side_possible
 from dfnet.pipeline.stages import Stage, run_stages
@@ -40,7 +41,7 @@ class DemoConfig:
     with RVS then refreshed every 2 epochs, 0.74 / 14.5 against 0.59 / 12.3)."""
     n_test: int = 100
     n_unlabeled: int = 100
-    unlabeled_walk: str = "route"
+    unlabeled_walk: Literal["route", "test"] = "route"
     """Walk of the unlabeled sequence DFNet_dm fine-tunes on (``make_scene``'s ``unlabeled_walk``). 'test'
     covers the test frames' area (on the 1000-frame scene, fine-tuning toward those frames' true poses reaches
     0.68x / 0.62x DFNet's test median, against 0.96x for 'route'); one demo run with it is in the benchmarks
