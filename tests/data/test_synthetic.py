@@ -281,6 +281,16 @@ def test_transient_fraction(scene: Path):
         assert sum(flags) == round(0.15 * n)
 
 
+def test_unlabeled_transient_fraction(tmp_path: Path):
+    out = make_scene(tmp_path / "s", height=12, width=16, n_train=20, n_test=20, n_unlabeled=10,
+                     unlabeled_transients=1.0, device="cpu")
+    seqs = _meta(out)["sequences"]
+    assert all(f["transient"] for f in seqs["unlabeled"]["frames"])
+    assert [sum(f["transient"] for f in seqs[s]["frames"]) for s in ("train", "test")] == [3, 3]
+    with pytest.raises(ConfigError, match="transient fraction"):
+        make_scene(tmp_path / "bad", height=12, width=16, unlabeled_transients=1.5)
+
+
 def test_existing_folder_and_interrupted_run(tmp_path: Path, monkeypatch):
     small = {**SMALL, "n_train": 2, "n_test": 1, "n_unlabeled": 1}
     (tmp_path / "busy").mkdir()
@@ -326,6 +336,7 @@ def test_cli_make_scene(tmp_path: Path, capsys):
     assert code == 0
     meta = _meta(tmp_path / "cli")
     assert meta["settings"] == {"height": 12, "width": 16, "n_train": 3, "n_test": 2, "n_unlabeled": 1, "seed": 5,
-                                "transient_fraction": 0.15, "unlabeled_walk": "route"}
+                                "transient_fraction": 0.15, "unlabeled_walk": "route",
+                                "unlabeled_transient_fraction": 0.15}
     assert main(["make-scene", str(tmp_path / "cli"), "--height", "12", "--width", "16"]) == 2
     assert "exists" in capsys.readouterr().err

@@ -30,6 +30,9 @@ class MakeSceneOptions:
         "route", help="the unlabeled sequence's walk: another revisit of the training route, or along the test "
                       "walk's path a few cm off it (covering the test area at other poses)")
     """Walk of the unlabeled sequence."""
+    unlabeled_transients: float = arg(0.15, help="fraction of the unlabeled frames with a transient occluder "
+                                                 "(train and test: 0.15)")
+    """Fraction of unlabeled frames with a transient occluder."""
     overwrite: bool = arg(False, help="replace an existing non-empty OUT")
     """Replace an existing folder."""
     device: str | None = arg(None, help="torch device for the ray caster (default: CUDA when present); "
@@ -48,6 +51,7 @@ def run_make_scene(opts: MakeSceneOptions) -> int:
     with tqdm(total=total, unit="frame", desc="make-scene") as bar:
         out = make_scene(opts.out, height=opts.height, width=opts.width, n_train=opts.n_train, n_test=opts.n_test,
                          n_unlabeled=opts.n_unlabeled, seed=opts.seed, unlabeled_walk=opts.unlabeled_walk,
+                         unlabeled_transients=opts.unlabeled_transients,
                          overwrite=opts.overwrite, device=opts.device,
                          threads=opts.threads,
                          progress=bar.update)

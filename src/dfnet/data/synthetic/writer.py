@@ -141,6 +141,7 @@ def make_scene(
     n_unlabeled: int = 100,
     seed: int = 0,
     unlabeled_walk: UnlabeledWalk = "route",
+    unlabeled_transients: float = TRANSIENT_FRACTION,
     overwrite: bool = False,
     device: str | torch.device | None = None,
     threads: int | None = 1,
@@ -152,11 +153,12 @@ def make_scene(
     default :func:`dfnet.device.pick_device`; CPU and CUDA may differ by one 8-bit level in rare
     pixels, from last-bit differences in float32 maths). ``out`` may be
     missing or an empty folder; an existing non-empty folder is replaced only with ``overwrite``.
-    ``unlabeled_walk`` picks the unlabeled sequence's walk (:data:`UNLABELED_WALKS`); the train and test
-    sequences do not depend on it. ``progress`` is called with 1 after every written frame. ``threads`` caps
-    torch's intra-op CPU threads while rendering (restored afterwards; None keeps the current setting): the
-    ray caster runs many medium-sized ops, and on a shared, oversubscribed machine OpenMP's spinning threads
-    made two threads about 15x slower than one.
+    ``unlabeled_walk`` picks the unlabeled sequence's walk (:data:`UNLABELED_WALKS`) and
+    ``unlabeled_transients`` the fraction of its frames with a transient occluder (content the maps never saw);
+    the train and test sequences depend on neither. ``progress`` is called with 1 after every written frame.
+    ``threads`` caps torch's intra-op CPU threads while rendering (restored afterwards; None keeps the current
+    setting): the ray caster runs many medium-sized ops, and on a shared, oversubscribed machine OpenMP's
+    spinning threads made two threads about 15x slower than one.
     """
     out = Path(out)
     if min(height, width) < 4 or min(n_train, n_test) < 1 or n_unlabeled < 0:
@@ -164,6 +166,8 @@ def make_scene(
                           f"{n_train}/{n_test}/{n_unlabeled})")
     if unlabeled_walk not in UNLABELED_WALKS:
         raise ConfigError(f"make-scene: unlabeled walk {unlabeled_walk!r}; expected one of {sorted(UNLABELED_WALKS)}")
+    if not 0.0 <= unlabeled_transients <= 1.0:
+        raise ConfigError(f"make-scene: unlabeled transient fraction must be in [0, 1], got {unlabeled_transients}")
     if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not overwrite)):
         raise ConfigError(f"{out}: exists and is not an empty folder; choose another path or pass overwrite")
     t0 = time.perf_counter()
@@ -175,7 +179,7 @@ def make_scene(
         if threads is not None and dev.type == "cpu":
             torch.set_num_threads(threads)
         info = _build(tmp, height, width, {"train": n_train, "test": n_test, "unlabeled": n_unlabeled}, seed,
-                      unlabeled_walk, dev, progress)
+                      UnlabeledSequence(unlabeled_walk, unlabeled_transients), dev, progress)
         (tmp / "scene.json").write_text(json.dumps(info, indent=1) + "\n")
         os.chmod(tmp, 0o755)
         if out.exists():
@@ -202,8 +206,14 @@ def scene_assets(seed: int, height: int, device: str | torch.device = "cpu"):
     return prims, bank, maps
 
 
-def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: int, unlabeled_walk: str, device,
-           progress) -> dict:
+@dataclass(frozen=True)
+class UnlabeledSequence:
+    walk: UnlabeledWalk
+    transient_fraction: float
+
+
+def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: int, unlabeled: UnlabeledSequence,
+           device, progress) -> dict:
     f = 585.0 * width / 640.0
     intr = (f, f, width / 2.0, height / 2.0)
     (root / "camera-intrinsics.txt").write_text(intrinsics_text(*intr))
@@ -214,9 +224,13 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
         if n == 0:
             continue
         (root / f"{prefix}Split.txt").write_text(f"sequence{number}\n")
-        poses = sequence_poses(n, number, UNLABELED_WALKS[unlabeled_walk] if split == "unlabeled" else visit, seed)
+        if split == "unlabeled":
+            visit, transients = UNLABELED_WALKS[unlabeled.walk], unlabeled.transient_fraction
+        else:
+            transients = TRANSIENT_FRACTION
+        poses = sequence_poses(n, number, visit, seed)
         gains, gammas = ex.exposure_schedule(n, exp_range, np.random.default_rng([seed, number, 2]))
-        tr = ex.draw_transients(n, TRANSIENT_FRACTION, np.random.default_rng([seed, number, 3]))
+        tr = ex.draw_transients(n, transients, np.random.default_rng([seed, number, 3]))
         folder = f"seq-{number:02d}"
         _write_sequence(root / folder, poses, gains, gammas, tr, (height, width), intr, prims, bank, maps, device,
                         max(1, (1 << 18) // (height * width)), progress)
@@ -241,7 +255,7 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
         "format_version": 1,
         "settings": {"height": height, "width": width, "n_train": counts["train"], "n_test": counts["test"],
                      "n_unlabeled": counts["unlabeled"], "seed": seed, "transient_fraction": TRANSIENT_FRACTION,
-                     "unlabeled_walk": unlabeled_walk},
+                     "unlabeled_walk": unlabeled.walk, "unlabeled_transient_fraction": unlabeled.transient_fraction},
         "intrinsics": {"fx": intr[0], "fy": intr[1], "cx": intr[2], "cy": intr[3]},
         "world": "metres, z up, floor at z=0; poses camera-to-world with OpenCV camera axes",
         "room": {"lo": list(ROOM_LO), "hi": list(ROOM_HI)},
