@@ -9,7 +9,7 @@ from torchvision.models import efficientnet_b0
 from dfnet.checkpoint import save_checkpoint
 from dfnet.errors import CheckpointError, ConfigError
 from dfnet.models.dfnet import DFNet, DFNetArch, DFNetOutput, build_dfnet, load_dfnet, model_payload
-from dfnet.models.dfnet.backbones import VGG16_TAPS, imagenet_normalize
+from dfnet.models.dfnet.backbones import VGG16_CONVS, VGG16_TAPS, imagenet_normalize
 from dfnet.models.dfnet.weights import imagenet_cache_path, initialize_weights
 
 SMALL = DFNetArch("vgg16", width_mult=0.125, adapt_channels=8, feature_channels=16)
@@ -21,6 +21,8 @@ def test_vgg16_full_width_is_torchvision_layout():
     assert len(m.backbone.features) == 31  # conv layers, ReLUs and all five pools
     assert VGG16_TAPS == (2, 14, 28)
     assert all(isinstance(m.backbone.features[i], torch.nn.Conv2d) for i in VGG16_TAPS)
+    convs = tuple(i for i, layer in enumerate(m.backbone.features) if isinstance(layer, torch.nn.Conv2d))
+    assert convs == VGG16_CONVS and len(convs) == 13
     assert m.pose_head.in_features == 512 and m.pose_head.out_features == 12
     assert m.adapt[0][0].out_channels == 64 and m.adapt[0][2].out_channels == 128
 

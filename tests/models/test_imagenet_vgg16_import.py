@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from bench.imagenet_vgg16 import VGG16_CONV_INDICES, main, read_flax_params, torchvision_features
+from bench.imagenet_vgg16 import main, read_flax_params, torchvision_features
 
 from dfnet.errors import CheckpointError
 from dfnet.models.dfnet import DFNet, DFNetArch
+from dfnet.models.dfnet.backbones import VGG16_CONVS
 from dfnet.models.dfnet.weights import load_weights_file
 
 ARCH = DFNetArch("vgg16", width_mult=0.125, adapt_channels=8, feature_channels=16)
@@ -22,7 +23,7 @@ def _flax_tree(model: DFNet) -> dict:
     feats = model.backbone.features
     convs = {f"Conv_{i}": {"kernel": feats[k].weight.detach().permute(2, 3, 1, 0).numpy().copy(),
                            "bias": feats[k].bias.detach().numpy().copy()}
-             for i, k in enumerate(VGG16_CONV_INDICES)}
+             for i, k in enumerate(VGG16_CONVS)}
     return {"VGG16_0": convs, "NetLinLayer_0": {"Conv_0": {"kernel": np.zeros((1, 1, 8, 1), np.float32)}}}
 
 

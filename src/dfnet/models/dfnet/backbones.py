@@ -34,6 +34,20 @@ BackboneName = Literal["vgg16", "efficientnet_b0"]
 _VGG16_CFG: list[int | str] = [64, 64, "M", 128, 128, "M", 256, 256, 256, "M", 512, 512, 512, "M", 512, 512, 512, "M"]
 VGG16_TAPS = (2, 14, 28)
 """Indices in ``vgg16().features`` of conv1_2, conv3_3, conv5_3 (tapped before their ReLU)."""
+
+
+def _vgg_conv_indices(cfg: list[int | str]) -> tuple[int, ...]:
+    """Positions of the convs in ``make_layers(cfg)`` (each conv is followed by a ReLU; "M" is one max-pool)."""
+    out, i = [], 0
+    for v in cfg:
+        if v != "M":
+            out.append(i)
+        i += 1 if v == "M" else 2
+    return tuple(out)
+
+
+VGG16_CONVS = _vgg_conv_indices(_VGG16_CFG)
+"""Indices in ``vgg16().features`` of its 13 convs (0, 2, 5, ..., 28)."""
 EFFICIENTNET_B0_TAPS = (1, 3, 5)
 """Stages of ``efficientnet_b0().features`` whose outputs are tapped (strides 2, 8, 16)."""
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
