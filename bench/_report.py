@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import platform
 import re
@@ -41,8 +42,24 @@ def machine() -> str:
     return f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} CPU threads"
 
 
+def results_path(section: str) -> Path:
+    """docs/bench-SECTION.json: the results behind a section of docs/benchmarks.md."""
+    return ROOT / "docs" / f"bench-{section}.json"
+
+
+def add_section_args(ap: argparse.ArgumentParser, default: str) -> None:
+    """``--section`` (which section, and bench-SECTION.json, to write) and ``--title`` (for its heading)."""
+    ap.add_argument("--section", default=default, help="docs section (and bench-SECTION.json) to write")
+    ap.add_argument("--title", default="", help="what the runs are, appended to the section heading")
+
+
+def heading(text: str, title: str = "") -> str:
+    """A section's markdown heading, with ``title`` in parentheses when given."""
+    return f"## {text}" + (f" ({title})" if title else "")
+
+
 def write_section(name: str, markdown: str, results: dict, docs: Path = ROOT / "docs" / "benchmarks.md") -> None:
-    atomic_write_json(ROOT / "docs" / f"bench-{name}.json", results)
+    atomic_write_json(results_path(name), results)
     text = docs.read_text() if docs.exists() else "# Benchmarks\n"
     start, end = f"<!-- section:{name} -->", f"<!-- /section:{name} -->"
     block = f"{start}\n{markdown.strip()}\n{end}"

@@ -12,7 +12,7 @@ import dataclasses
 import json
 import os
 
-from bench._report import machine, write_section
+from bench._report import add_section_args, heading, machine, write_section
 from dfnet.pipeline.demo import DEMO_PRESETS, run_demo, summary_table
 
 
@@ -23,12 +23,10 @@ def main(argv=None) -> None:
     p.add_argument("--note", default="", help="how the demo folders were made, printed with the results")
     p.add_argument("--unlabeled-walk", choices=["route", "test"], default=DEMO_PRESETS["full"].unlabeled_walk,
                    help="the demo's unlabeled walk (DemoConfig.unlabeled_walk) the folders were made with")
-    p.add_argument("--section", default="demo", help="docs section (and bench-SECTION.json) to write")
-    p.add_argument("--title", default="", help="what the runs are, appended to the section heading")
+    add_section_args(p, "demo")
     a = p.parse_args(argv)
     cfg = dataclasses.replace(DEMO_PRESETS["full"], unlabeled_walk=a.unlabeled_walk)
-    title = f" ({a.title})" if a.title else ""
-    md = (f"## Full demo (`make demo`, i.e. `dfnet demo`){title}\nMachine: {machine()} "
+    md = (f"{heading('Full demo (`make demo`, i.e. `dfnet demo`)', a.title)}\nMachine: {machine()} "
           f"(OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}).{(' ' + a.note) if a.note else ''}\n\n"
           f"Settings: {cfg.n_train} training frames; NeRF-H {cfg.nerf_minutes:g} min (then the frame-code NeRF-W, "
           f"{cfg.nerfw_minutes:g} min) on one core beside the baseline ({cfg.apr_minutes:g} CPU-min); DFNet "

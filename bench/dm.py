@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from bench._report import ROOT, command_line, machine, write_section
+from bench._report import ROOT, add_section_args, command_line, heading, machine, results_path, write_section
 from bench.dm_curves import monotone_prefix, offset_losses, plot_curves
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
@@ -146,8 +146,7 @@ def _dfnet_line(r: dict | None) -> list[str]:
 
 
 def markdown(res: dict, cmd: str) -> str:
-    title = f" ({res['title']})" if res.get("title") else ""
-    lines = [f"## Direct feature matching (DFNet_dm, refinement, L_dm vs offset){title}", "",
+    lines = [heading("Direct feature matching (DFNet_dm, refinement, L_dm vs offset)", res.get("title", "")), "",
              f"Command: `{cmd}`. Machine: {res['machine']}. Synthetic scene, CPU preset, clean protocol "
              f"(unlabeled = the scene's third sequence; test never trained on). Fine-tuning budget "
              f"{res['minutes']} min of {res.get('clock', 'wall')} time each. {res.get('load_note', '')}", "",
@@ -226,13 +225,12 @@ def main() -> None:
                     help="reuse the refinement tables of docs/bench-dm.json when they are of the same DFNet run")
     ap.add_argument("--refine-only", action="store_true",
                     help="rerun only the refinement tables on the runs of the saved results")
-    ap.add_argument("--section", default="dm", help="docs section (and bench-SECTION.json) to write")
-    ap.add_argument("--title", default="", help="what the runs are, appended to the section heading")
+    add_section_args(ap, "dm")
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
     if a.refine_only:
-        res = json.loads(results_json(a.section).read_text())
+        res = json.loads(results_path(a.section).read_text())
         res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps), a.parallel)
         res["refine_load_note"] = a.load_note
         res["refine_command"] = command_line("bench.dm", sys.argv[1:], drop=("--load-note", "--title"))
@@ -240,7 +238,7 @@ def main() -> None:
         return
     if a.quick:
         a.minutes, a.nerf_minutes, a.dfnet_minutes, a.refine_frames = 0.2, 0.5, 0.3, 4
-    saved = results_json(a.section)
+    saved = results_path(a.section)
     prev = json.loads(saved.read_text()) if a.keep_refine and saved.exists() else {}  # before it is rewritten
     work = a.work
     work.mkdir(parents=True, exist_ok=True)
@@ -319,10 +317,6 @@ def refine_all(res: dict, n_frames: int, steps: tuple[int, ...] = (10, 30, 50), 
     jobs = [partial(refine_gains, run, scene, n_frames, steps, REFINE_CONFIGS) for run in runs.values()]
     done = run_side_by_side(jobs, threads=1, workers=parallel)
     return dict(zip(runs, done, strict=True))
-
-
-def results_json(section: str) -> Path:
-    return ROOT / "docs" / f"bench-{section}.json"
 
 
 def curve_png(res: dict) -> Path:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-from bench._report import command_line, machine, write_section
+from bench._report import add_section_args, command_line, heading, machine, write_section
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.localize import RunLocalizer
@@ -125,8 +125,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--fit-frames", type=int, default=8, help="frames of the L_dm fitting check")
     ap.add_argument("--fit-steps", type=int, default=400, help="DFNet_dm steps of the L_dm fitting check")
-    ap.add_argument("--section", default="dm-ceiling", help="docs section (and bench-SECTION.json) to write")
-    ap.add_argument("--title", default="", help="what the runs are, appended to the section heading")
+    add_section_args(ap, "dm-ceiling")
     ap.add_argument("--note", default="", help="where the runs come from, printed with the results")
     a = ap.parse_args()
     torch.set_num_threads(1)
@@ -144,8 +143,7 @@ def main() -> None:
            "fit": fit_few(loc, unlabeled, a.fit_frames, a.fit_steps),
            "cpu_s": round(time.process_time() - t0)}
     cmd = command_line("bench.dm_ceiling", sys.argv[1:], drop=("--note",))
-    lines = ["## Fine-tuning on the unlabeled sequence: what it can reach at most" + (f" ({a.title})" if a.title
-                                                                                     else ""), "",
+    lines = [heading("Fine-tuning on the unlabeled sequence: what it can reach at most", a.title), "",
              f"Command: `{cmd}`.{(' ' + a.note) if a.note else ''}",
              f"Machine: {res['machine']}; one thread, {res['cpu_s']} CPU-s. The DFNet run's pose "
              f"regressor (BatchNorm frozen) fine-tuned on the {len(unlabeled)} unlabeled frames with the pose loss "
