@@ -30,13 +30,13 @@ from bench._report import ROOT, add_section_args, command_line, heading, machine
 from bench.dm_curves import monotone_prefix, offset_losses, plot_curves
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
-from dfnet.evaluation.localize import RunLocalizer
-from dfnet.evaluation.metrics import error_medians, summarize_errors
-from dfnet.geometry import pose_errors
+from dfnet.evaluation.metrics import summarize_errors
+from dfnet.geometry import error_medians, pose_errors
+from dfnet.localization.localize import RunLocalizer
+from dfnet.localization.matching import MatchingConfig
+from dfnet.localization.refine import RefineConfig, refine_config_for_run
 from dfnet.pipeline.parallel import run_side_by_side
 from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
-from dfnet.training.matching import MatchingConfig
-from dfnet.training.refine import RefineConfig, refine_config_for_run
 
 
 def log(msg: str) -> None:

@@ -16,7 +16,7 @@ import torch
 
 from dfnet.data.images import luma_histogram
 from dfnet.geometry import compose, se3_exp
-from dfnet.training.matching import (
+from dfnet.localization.matching import (
     extract_features,
     feature_loss,
     photometric_loss,

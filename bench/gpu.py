@@ -18,12 +18,12 @@ import torch
 from bench._report import machine, write_section
 from dfnet.data.normalization import Normalization
 from dfnet.device import pick_device
+from dfnet.localization.refine import refine_poses
 from dfnet.models.dfnet import build_dfnet
 from dfnet.models.dfnet.model import DFNetArch
 from dfnet.models.nerfh import NerfRenderer, build_field
 from dfnet.training.apr_config import PRESETS as APR_PRESETS
 from dfnet.training.apr_loop import TrainData, train_step
-from dfnet.training.refine import refine_poses
 
 
 def _sync(dev: torch.device) -> None:

@@ -1,7 +1,8 @@
 import pytest
 import torch
 
-from dfnet.evaluation.metrics import error_medians, summarize_errors, threshold_key
+from dfnet.evaluation.metrics import summarize_errors, threshold_key
+from dfnet.geometry import error_medians
 
 
 def test_summary_hand_computed():

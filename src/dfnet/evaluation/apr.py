@@ -20,12 +20,12 @@ from dfnet.atomic import atomic_write_json
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.data.normalization import Normalization
+from dfnet.data.splits import apply_split_rule
 from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 from dfnet.evaluation.export import export_predictions
 from dfnet.evaluation.metrics import summarize_errors
 from dfnet.geometry import matrix_from_pose12, pose_errors, project_to_so3
-from dfnet.training.apr_views import apply_split_rule
 from dfnet.training.runstate import read_run_config
 
 log = logging.getLogger(__name__)
@@ -79,7 +79,7 @@ def _timed(fn, device: torch.device):
 
 def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int, run_cfg: dict,
             renderer=None, matching: str | None = None):
-    from dfnet.training.refine import refine_config_for_run, refine_poses
+    from dfnet.localization.refine import refine_config_for_run, refine_poses
 
     if renderer is None:
         from dfnet.models.nerfh import load_nerf

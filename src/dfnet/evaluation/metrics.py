@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dfnet.geometry import error_medians
+
 INDOOR_THRESHOLDS = ((0.02, 2.0), (0.05, 5.0), (0.10, 10.0))
 """(metres, degrees) pairs reported for every scene."""
 OUTDOOR_THRESHOLDS = ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0))
@@ -14,16 +16,6 @@ def threshold_key(t_m: float, r_deg: float) -> str:
     """'5cm_5deg', '0.25m_2deg', ... : metres below 1 m are written in cm."""
     t = f"{t_m * 100:g}cm" if t_m < 0.2 else f"{t_m:g}m"
     return f"{t}_{r_deg:g}deg"
-
-
-def error_medians(t_err_m, r_err_deg) -> tuple[float, float]:
-    """Median translation and rotation errors the way the field's tables take them: for an even count, the
-    mean of the two middle values (numpy's median; ``torch.median`` returns the lower one). Arrays or tensors."""
-    def med(x) -> float:
-        x = x.detach().cpu().numpy() if hasattr(x, "detach") else x
-        return float(np.median(np.asarray(x, dtype=np.float64)))
-
-    return med(t_err_m), med(r_err_deg)
 
 
 def summarize_errors(t_err_m, r_err_deg, *, outdoor: bool = False) -> dict:

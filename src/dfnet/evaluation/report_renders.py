@@ -80,7 +80,7 @@ def _frames(run, split: str, hw, short_side: int):
     rule = (run.config.get("config") or {}).get("split_rule") or ((run.config.get("dfnet") or {}).get("config")
                                                                    or {}).get("split_rule")
     if rule and rule != "files":
-        from dfnet.training.apr_views import apply_split_rule
+        from dfnet.data.splits import apply_split_rule
 
         scene = apply_split_rule(scene, rule)
     return load_frames(scene, split, hw or short_side)
@@ -181,8 +181,8 @@ def _rvs(rep, nerf, dfnet, renderer, figs, config, device) -> None:
 
 
 def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device) -> None:
+    from dfnet.localization.matching import MatchingConfig, extract_features
     from dfnet.models.dfnet import LEVELS, load_dfnet
-    from dfnet.training.matching import MatchingConfig, extract_features
 
     model = load_dfnet(dfnet.path, device).eval()
     f = _frames(dfnet, split, _find_hw(dfnet.config), config.short_side)
@@ -220,7 +220,7 @@ def _offset_poses(pose: torch.Tensor, kind: str, offsets: np.ndarray) -> torch.T
 
 
 def _loss_curve(rep, model, renderer, f, mc, figs, config, device, rvs) -> None:
-    from dfnet.training.matching import MatchingConfig, matching_loss, render_for_matching
+    from dfnet.localization.matching import MatchingConfig, matching_loss, render_for_matching
 
     k = config.curve_points | 1
     t_max, r_max = 2 * rvs[0], 2 * rvs[1]

@@ -26,6 +26,7 @@ Shapes: B batch, N rays or poses, S samples, H W image size.
 from dfnet.geometry.poses import (
     OPENGL_FROM_OPENCV,
     compose,
+    error_medians,
     invert,
     matrix_from_pose12,
     matrix_from_quaternion,
@@ -45,6 +46,7 @@ __all__ = [
     "OPENGL_FROM_OPENCV",
     "camera_rays",
     "compose",
+    "error_medians",
     "invert",
     "matrix_from_pose12",
     "matrix_from_quaternion",

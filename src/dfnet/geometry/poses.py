@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -141,3 +142,13 @@ def pose_errors(pred: Tensor, gt: Tensor) -> tuple[Tensor, Tensor]:
     t_err = (pred[..., :3, 3] - gt[..., :3, 3]).norm(dim=-1)
     r_err = rotation_angle_deg(project_to_so3(pred[..., :3, :3]), project_to_so3(gt[..., :3, :3]))
     return t_err, r_err
+
+
+def error_medians(t_err_m, r_err_deg) -> tuple[float, float]:
+    """Median translation and rotation errors the way the field's tables take them: for an even count, the
+    mean of the two middle values (numpy's median; ``torch.median`` returns the lower one). Arrays or tensors."""
+    def med(x) -> float:
+        x = x.detach().cpu().numpy() if hasattr(x, "detach") else x
+        return float(np.median(np.asarray(x, dtype=np.float64)))
+
+    return med(t_err_m), med(r_err_deg)

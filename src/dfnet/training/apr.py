@@ -27,12 +27,13 @@ from dfnet.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
 from dfnet.data.normalization import Normalization
+from dfnet.data.splits import apply_split_rule
 from dfnet.errors import ConfigError
 from dfnet.geometry import perturb_poses
 from dfnet.models.dfnet import build_dfnet, model_payload
 from dfnet.training.apr_config import PRESETS, DfnetTrainConfig, preset
 from dfnet.training.apr_loop import LoopState, TrainData, train_step, validate
-from dfnet.training.apr_views import apply_split_rule, carve_validation, render_views
+from dfnet.training.apr_views import carve_validation, render_views
 from dfnet.training.distributed import any_rank, barrier, init_distributed, sync_batchnorm
 from dfnet.training.runstate import Every, StopRequest, read_run_config, rng_state, set_rng_state, write_run_config
 

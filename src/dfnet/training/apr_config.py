@@ -6,9 +6,9 @@ import dataclasses
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
+from dfnet.data.splits import SplitRule
 from dfnet.errors import ConfigError
 from dfnet.models.dfnet import BackboneName, DFNetArch
-from dfnet.training.apr_views import SplitRule
 from dfnet.training.losses import PoseLossKind, TripletDistance, TripletMode
 
 

@@ -9,8 +9,7 @@ import torch
 from torch import Tensor
 
 from dfnet.errors import TrainingDiverged
-from dfnet.evaluation.metrics import error_medians
-from dfnet.geometry import pose12_from_matrix, pose_errors
+from dfnet.geometry import error_medians, pose12_from_matrix, pose_errors
 from dfnet.models.dfnet import DFNet
 from dfnet.training.apr_config import DfnetTrainConfig
 from dfnet.training.augment import exposure_jitter, jitter_draws

@@ -1,4 +1,4 @@
-"""Data for the DFNet stage: splits, the validation split carved from training data, and NeRF-H views.
+"""Data for the DFNet stage: the validation split carved from training data, and NeRF-H views.
 
 The renderer is anything with ``render(world_from_cam_apr (B,3,4), intrinsics (B,4), hw, hist (B,K))
 -> (B,3,h,w)`` (:class:`dfnet.models.nerfh.NerfRenderer`, or a stand-in in tests). Views are rendered
@@ -8,8 +8,7 @@ the cheap way the paper does: at ``render_hw`` with the intrinsics scaled to it 
 
 from __future__ import annotations
 
-import dataclasses
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -17,31 +16,12 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from dfnet.data.images import scale_intrinsics
-from dfnet.data.scene import Scene
 from dfnet.errors import ConfigError
-
-SplitRule = Literal["files", "even-odd"]
 
 
 class PoseRenderer(Protocol):
     def render(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw: tuple[int, int], hist: Tensor) -> Tensor:
         ...
-
-
-def apply_split_rule(scene: Scene, rule: SplitRule) -> Scene:
-    """The scene with its 'train'/'test' splits set by ``rule``.
-
-    ``files``: the dataset's own split files (unchanged). ``even-odd``: frames in name order, even
-    positions train, odd positions test (for a capture with no split files, e.g. one 7-Scenes sequence).
-    """
-    if rule == "files":
-        return scene
-    if rule == "even-odd":
-        order = np.argsort(np.asarray(scene.names, dtype=object), kind="stable")
-        splits = {k: v for k, v in scene.splits.items() if k not in ("train", "test")}
-        splits.update(train=np.sort(order[0::2]), test=np.sort(order[1::2]))
-        return dataclasses.replace(scene, splits=splits)
-    raise ConfigError(f"unknown split rule {rule!r}; expected 'files' or 'even-odd'")
 
 
 def carve_validation(n: int, fraction: float) -> tuple[np.ndarray, np.ndarray]:

@@ -38,9 +38,9 @@ from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import matrix_from_pose12
+from dfnet.localization.matching import CosineForm, MatchingConfig, MatchingKind, matching_loss, render_for_matching
+from dfnet.localization.refine import orthonormal_pose
 from dfnet.training.distributed import DistContext, all_reduce_sum, any_rank, barrier, init_distributed
-from dfnet.training.matching import CosineForm, MatchingConfig, MatchingKind, matching_loss, render_for_matching
-from dfnet.training.refine import orthonormal_pose
 from dfnet.training.runstate import Every, StopRequest, read_run_config, write_run_config
 from dfnet.training.unlabeled import UnlabeledSet, resolve_unlabeled
 

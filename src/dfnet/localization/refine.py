@@ -24,7 +24,7 @@ from torch import Tensor
 
 from dfnet.data.images import scale_intrinsics
 from dfnet.geometry import compose, pivot_update, project_to_so3, se3_exp
-from dfnet.training.matching import MatchingConfig, extract_features, low_res_hw, matching_loss, render_for_matching
+from dfnet.localization.matching import MatchingConfig, extract_features, low_res_hw, matching_loss, render_for_matching
 
 log = logging.getLogger(__name__)
 

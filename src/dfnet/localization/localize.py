@@ -22,8 +22,8 @@ from dfnet.data.normalization import Normalization
 from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 from dfnet.geometry import quaternion_from_matrix
+from dfnet.localization.refine import RefineConfig, RefineResult, orthonormal_pose, refine_config_for_run, refine_poses
 from dfnet.training.finetune import dfnet_input_hw
-from dfnet.training.refine import RefineConfig, RefineResult, orthonormal_pose, refine_config_for_run, refine_poses
 from dfnet.training.runstate import read_run_config
 
 log = logging.getLogger(__name__)

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from dfnet.training.matching import (
+from dfnet.localization.matching import (
     MatchingConfig,
     cosine_loss_per_channel,
     cosine_loss_per_pixel,

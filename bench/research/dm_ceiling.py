@@ -1,6 +1,6 @@
 """How much can fine-tuning on the unlabeled sequence lower the test error at all? (clean protocol)
 
-Run: ``.venv/bin/python -m bench.dm_ceiling --dfnet RUN --nerf NERF_RUN --scene SCENE``. Writes the
+Run: ``.venv/bin/python -m bench.research.dm_ceiling --dfnet RUN --nerf NERF_RUN --scene SCENE``. Writes the
 ``dm-ceiling`` section of docs/benchmarks.md and docs/bench-dm-ceiling.json (``--section`` names
 another).
 
@@ -26,13 +26,12 @@ import torch
 from bench._report import add_section_args, command_line, heading, machine, write_section
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
-from dfnet.evaluation.localize import RunLocalizer
-from dfnet.evaluation.metrics import error_medians
-from dfnet.geometry import pose12_from_matrix, pose_errors
+from dfnet.geometry import error_medians, pose12_from_matrix, pose_errors
+from dfnet.localization.localize import RunLocalizer
+from dfnet.localization.matching import MatchingConfig
+from dfnet.localization.refine import refine_config_for_run
 from dfnet.models.dfnet import load_dfnet
 from dfnet.training.finetune import batch_loss, finetune_step, freeze, freeze_batchnorm, predicted_pose
-from dfnet.training.matching import MatchingConfig
-from dfnet.training.refine import refine_config_for_run
 
 
 def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
@@ -142,7 +141,7 @@ def main() -> None:
            "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam, test, a.lr, a.epochs),
            "fit": fit_few(loc, unlabeled, a.fit_frames, a.fit_steps),
            "cpu_s": round(time.process_time() - t0)}
-    cmd = command_line("bench.dm_ceiling", sys.argv[1:], drop=("--note",))
+    cmd = command_line("bench.research.dm_ceiling", sys.argv[1:], drop=("--note",))
     lines = [heading("Fine-tuning on the unlabeled sequence: what it can reach at most", a.title), "",
              f"Command: `{cmd}`.{(' ' + a.note) if a.note else ''}",
              f"Machine: {res['machine']}; one thread, {res['cpu_s']} CPU-s. The DFNet run's pose "

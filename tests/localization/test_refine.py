@@ -2,8 +2,8 @@ import pytest
 import torch
 
 from dfnet.geometry import compose, pose_errors, se3_exp
-from dfnet.training.matching import MatchingConfig
-from dfnet.training.refine import RefineConfig, orthonormal_pose, refine_poses
+from dfnet.localization.matching import MatchingConfig
+from dfnet.localization.refine import RefineConfig, orthonormal_pose, refine_poses
 from tests.training.dm_fakes import ConvFeatures, PlaneRenderer, look_down
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -1,6 +1,6 @@
 """DFNet on real frames: 7-Scenes redkitchen seq-01 frames 150-199 (``../shared/data``), CPU preset.
 
-Run: ``.venv/bin/python -m bench.apr_redkitchen [--minutes 2] [--nerf-steps 1500] [--threads 1]``.
+Run: ``.venv/bin/python -m bench.research.apr_redkitchen [--minutes 2] [--nerf-steps 1500] [--threads 1]``.
 
 The sample has no split files, so the split is made here: **even frame numbers train, odd test**
 (25/25), by building a view of the dataset in ``--work`` (symlinks: ``seq-01`` = even frames,
@@ -73,7 +73,7 @@ def main() -> None:
     lines = [
         "## DFNet on real frames: 7-Scenes redkitchen seq-01 150-199",
         "",
-        f"Command: `.venv/bin/python -m bench.apr_redkitchen --minutes {args.minutes} --nerf-steps "
+        f"Command: `.venv/bin/python -m bench.research.apr_redkitchen --minutes {args.minutes} --nerf-steps "
         f"{args.nerf_steps} --threads {args.threads}`. Machine: {machine()}; {args.load_note}. Split: even "
         "frame numbers train (25, of which 2 held out for selection), odd frames test (25). CPU preset "
         "`synthetic` (VGG16 at 1/4 width, 60x80 input, renders 30x40, random init); budget in process CPU "

@@ -1,0 +1,1 @@
+"""Research-only studies: questions asked once (a ceiling, an early small real-frame run), kept runnable."""
