@@ -36,7 +36,8 @@ from dfnet.localization.localize import RunLocalizer
 from dfnet.localization.matching import MatchingConfig
 from dfnet.localization.refine import RefineConfig, refine_config_for_run
 from dfnet.pipeline.parallel import run_side_by_side
-from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
+from dfnet.training.finetune import finetune
+from dfnet.training.finetune_config import PRESETS, FinetuneConfig
 
 
 def log(msg: str) -> None:

@@ -60,7 +60,8 @@ def run(spec: dict) -> None:
         train_dfnet(spec["scene"], spec["nerf"], spec["out"], dfnet_config(spec.get("config", {})),
                     resume=spec.get("resume", False), device="cpu", progress=False)
     elif spec["stage"] == "finetune":
-        from dfnet.training.finetune import FinetuneConfig, finetune
+        from dfnet.training.finetune import finetune
+        from dfnet.training.finetune_config import FinetuneConfig
 
         finetune(spec["dfnet"], spec["nerf"], spec["scene"], spec["out"], FinetuneConfig(**spec.get("config", {})),
                  resume=spec.get("resume", False), device="cpu")

@@ -15,7 +15,8 @@ from dfnet.cli.main import main
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError
 from dfnet.models.dfnet import load_dfnet, model_payload
-from dfnet.training.finetune import PRESETS, FinetuneConfig, finetune
+from dfnet.training.finetune import finetune
+from dfnet.training.finetune_config import PRESETS, FinetuneConfig
 from dfnet.training.runstate import read_run_config, write_run_config
 from tests.training.dm_fakes import PlaneRenderer, look_down
 from tests.training.test_finetune_step import _tiny_dfnet

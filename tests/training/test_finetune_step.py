@@ -6,7 +6,8 @@ import torch
 
 from dfnet.data.frames import Frames
 from dfnet.models.dfnet import DFNetArch, build_dfnet
-from dfnet.training.finetune import FinetuneConfig, finetune_step, freeze, freeze_batchnorm, matching_config
+from dfnet.training.finetune import finetune_step, freeze, freeze_batchnorm
+from dfnet.training.finetune_config import FinetuneConfig, matching_config
 from dfnet.training.unlabeled import holdout_positions, parse_data_split
 from tests.training.dm_fakes import PlaneRenderer, look_down
 

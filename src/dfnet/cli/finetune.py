@@ -37,7 +37,8 @@ class FinetuneOptions:
 def run_finetune(o: FinetuneOptions) -> int:
     import dataclasses
 
-    from dfnet.training.finetune import PRESETS, finetune, with_budget
+    from dfnet.training.finetune import finetune
+    from dfnet.training.finetune_config import PRESETS, with_budget
 
     cfg = PRESETS[o.preset]
     overrides = {k: getattr(o, k) for k in ("matching", "cosine", "levels", "protocol", "lr", "budget_clock")

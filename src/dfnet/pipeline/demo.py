@@ -83,8 +83,8 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     from dfnet.evaluation.report import write_report
     from dfnet.training.apr import train_dfnet
     from dfnet.training.apr_config import preset as apr_preset
-    from dfnet.training.finetune import PRESETS as FT_PRESETS
     from dfnet.training.finetune import finetune
+    from dfnet.training.finetune_config import PRESETS as FT_PRESETS
     from dfnet.training.nerf import train_nerf
     from dfnet.training.nerf_config import preset as nerf_preset
 

@@ -1,0 +1,78 @@
+"""Options of the DFNet_dm fine-tuning stage (:mod:`dfnet.training.finetune`) and its presets."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Literal
+
+from dfnet.localization.matching import CosineForm, MatchingConfig, MatchingKind
+
+Protocol = Literal["clean", "paper"]
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """DFNet_dm fine-tuning options."""
+
+    matching: MatchingKind = "feature"
+    """'feature' (L_dm, DFNet_dm) or 'photometric' (RGB error, the Direct-PN+U baseline)."""
+    cosine: CosineForm = "per_channel"
+    """Cosine form of L_dm: 'per_channel' (official code) or 'per_pixel' (the paper's formula)."""
+    levels: tuple[int, ...] = (0,)
+    """Feature levels matched (0 finest; paper table 6(a): the finest alone is best)."""
+    render_scale: float | None = None
+    """Render size as a fraction of the input size per side, upsampled bicubically (paper: 1/4);
+    None: the DFNet run's own ``render_hw`` / ``input_hw``."""
+    protocol: Protocol = "clean"
+    """Where the unlabeled images come from (see the module docstring)."""
+    paper_skip: int | None = None
+    """Subsampling of the test split under 'paper' (None: 5, or 2 for Cambridge)."""
+    lr: float = 1e-5
+    """Adam learning rate of F (paper: 1e-5)."""
+    batch_size: int = 1
+    """Unlabeled images per step (paper: 1)."""
+    epochs: int | None = None
+    """Stop after this many passes over the unlabeled training frames (None: no epoch limit)."""
+    minutes: float | None = None
+    """Stop after this much training time, counted across resumes (None: no time limit)."""
+    budget_clock: Literal["wall", "process"] = "wall"
+    """Clock of ``minutes``: 'wall' (elapsed time) or 'process' (this process's CPU time: with one torch
+    thread, a budget that other jobs on a shared machine do not eat into)."""
+    holdout_every: int = 4
+    """Every k-th unlabeled frame is held out for checkpoint selection (never trained on)."""
+    max_holdout: int = 12
+    """At most this many held-out frames (evenly spaced) are scored at each selection."""
+    select_every: int = 0
+    """Score the held-out frames every this many steps (0: at the end of every epoch)."""
+    patience: int | None = None
+    """Stop after this many selections without improvement (None: never; the paper used 200 epochs)."""
+    checkpoint_seconds: float = 60.0
+    """Write checkpoint.pt (for --resume) at most this often, and at the end."""
+    seed: int = 0
+    """Seed of the frame order."""
+
+
+# Learning rate measured on the synthetic scene (DFNet synthetic preset, 16 min; 4 epochs of the unlabeled
+# sequence): 1e-5 (the paper) lowered the test median error 0.88 m / 25.8 deg -> 0.79 m / 19.1 deg; 3e-5
+# lowered the held-out matching loss further but raised the errors (0.86 m / 38.9 deg), and 1e-4 diverged
+# (held-out loss 0.47 -> 1.17 within 40 steps). So every preset keeps the paper's 1e-5.
+PRESETS: dict[str, FinetuneConfig] = {
+    "paper": FinetuneConfig(epochs=2001, patience=200, holdout_every=10, max_holdout=64),
+    "cpu": FinetuneConfig(minutes=1.5, select_every=20),
+    "quick": FinetuneConfig(minutes=0.25, max_holdout=4),
+}
+"""Named settings: 'paper' (the official schedule), 'cpu' (the synthetic-scene demo), 'quick' (tests)."""
+
+
+def matching_config(config: FinetuneConfig) -> MatchingConfig:
+    """The matching part of a fine-tuning config (shared with test-time refinement)."""
+    return MatchingConfig(matching=config.matching, cosine=config.cosine, levels=tuple(config.levels),
+                          render_scale=config.render_scale)
+
+
+def with_budget(config: FinetuneConfig, minutes: float | None, epochs: int | None) -> FinetuneConfig:
+    """``config`` with the budget replaced when either is given."""
+    if minutes is None and epochs is None:
+        return config
+    return dataclasses.replace(config, minutes=minutes, epochs=epochs)
