@@ -67,8 +67,8 @@ def ensure_nerf(scene: Path, out: Path, appearance: str, minutes: float) -> Path
 
 
 def ensure_dfnet(scene: Path, nerf: Path, out: Path, minutes: float) -> Path:
-    from dfnet.training.apr import train_dfnet
-    from dfnet.training.apr_config import PRESETS as APR_PRESETS
+    from dfnet.training.dfnet import train_dfnet
+    from dfnet.training.dfnet_config import PRESETS as APR_PRESETS
 
     if not (out / "model.pt").exists():
         log(f"training DFNet for {minutes} min")

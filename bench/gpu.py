@@ -22,8 +22,8 @@ from dfnet.localization.refine import refine_poses
 from dfnet.models.dfnet import build_dfnet
 from dfnet.models.dfnet.model import DFNetArch
 from dfnet.models.nerfh import NerfRenderer, build_field
-from dfnet.training.apr_config import PRESETS as APR_PRESETS
-from dfnet.training.apr_loop import TrainData, train_step
+from dfnet.training.dfnet_config import PRESETS as APR_PRESETS
+from dfnet.training.dfnet_step import TrainData, train_step
 
 
 def _sync(dev: torch.device) -> None:

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from bench._report import ROOT, machine, write_section
-from bench.apr import log, run_variant
+from bench.ablation import log, run_variant
 
 SAMPLE = ROOT.parent / "shared" / "data" / "7scenes-redkitchen-seq01-150-199"
 

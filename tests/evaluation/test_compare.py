@@ -104,7 +104,7 @@ def test_cli_reports_data_errors_without_traceback(tmp_path, capsys):
 
 def test_dataset_folder_as_ground_truth(tmp_path, capsys):
     from dfnet.data.loading import load_scene
-    from tests.training.apr_fakes import make_floor_scene
+    from tests.training.dfnet_fakes import make_floor_scene
 
     data = make_floor_scene(tmp_path / "scene", n_train=3, n_test=5)
     scene = load_scene(data)

@@ -10,7 +10,7 @@ from dfnet.evaluation.report import write_report
 from dfnet.evaluation.report_renders import RenderFigureConfig
 from dfnet.models.dfnet import DFNetArch, build_dfnet, model_payload
 from dfnet.models.nerfh import build_field, load_nerf
-from tests.training.apr_fakes import HW, make_floor_scene
+from tests.training.dfnet_fakes import HW, make_floor_scene
 
 
 def make_runs(tmp_path):

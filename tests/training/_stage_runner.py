@@ -28,9 +28,9 @@ def nerf_config(overrides: dict):
 
 
 def dfnet_config(overrides: dict):
-    from dfnet.training.apr import DfnetTrainConfig
+    from dfnet.training.dfnet import DfnetConfig
 
-    cfg = DfnetTrainConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=(32, 48),
+    cfg = DfnetConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=(32, 48),
                            render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=1, epochs=2,
                            batch_size=2, val_fraction=0.2, render_batch=16)
     return dataclasses.replace(cfg, **overrides)
@@ -55,7 +55,7 @@ def run(spec: dict) -> None:
         train_nerf(spec["scene"], spec["out"], nerf_config(spec.get("config", {})), resume=spec.get("resume", False),
                    device="cpu", progress=False)
     elif spec["stage"] == "dfnet":
-        from dfnet.training.apr import train_dfnet
+        from dfnet.training.dfnet import train_dfnet
 
         train_dfnet(spec["scene"], spec["nerf"], spec["out"], dfnet_config(spec.get("config", {})),
                     resume=spec.get("resume", False), device="cpu", progress=False)

@@ -87,7 +87,7 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
         finetune(dfnet_run, nerf_run, f"{data}:test", tmp_path / "x", cfg)
 
     # evaluable like a DFNet run, with and without test-time refinement
-    from dfnet.evaluation.apr import evaluate_run
+    from dfnet.evaluation.run_eval import evaluate_run
 
     plain, refined = evaluate_run(out, "test"), evaluate_run(out, "test", refine=3)
     assert plain["n"] == refined["n"] == 5 and refined["refine"] == 3

@@ -140,10 +140,10 @@ def test_nerf_non_finite_loss_stops_and_keeps_last_good_checkpoint(scene, tmp_pa
 
 
 def test_dfnet_non_finite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, monkeypatch):
-    import dfnet.training.apr_loop as loop
-    from dfnet.training.apr import train_dfnet
-    from tests.training.apr_fakes import FloorRenderer, make_floor_scene
-    from tests.training.test_apr_train import TINY
+    import dfnet.training.dfnet_step as loop
+    from dfnet.training.dfnet import train_dfnet
+    from tests.training.dfnet_fakes import FloorRenderer, make_floor_scene
+    from tests.training.test_dfnet_train import TINY
 
     scene = make_floor_scene(tmp_path / "floor", n_train=10, n_test=2)
     real_pose_loss, calls = loop.pose_loss, {"n": 0}

@@ -67,7 +67,7 @@ def export_poses(
     Returns the written paths (predictions first).
     """
     try:
-        from dfnet.evaluation.apr import predict_split  # the DFNet stage; imported lazily
+        from dfnet.evaluation.run_eval import predict_split  # the DFNet stage; imported lazily
     except ImportError as e:
         raise ConfigError(f"cannot export {run}: the DFNet evaluation module is not available ({e})") from e
 

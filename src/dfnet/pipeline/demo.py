@@ -79,10 +79,10 @@ def _eval_keys(m: dict) -> dict:
 
 def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
     from dfnet.data.synthetic import make_scene
-    from dfnet.evaluation.apr import evaluate_run
     from dfnet.evaluation.report import write_report
-    from dfnet.training.apr import train_dfnet
-    from dfnet.training.apr_config import preset as apr_preset
+    from dfnet.evaluation.run_eval import evaluate_run
+    from dfnet.training.dfnet import train_dfnet
+    from dfnet.training.dfnet_config import preset as apr_preset
     from dfnet.training.finetune import finetune
     from dfnet.training.finetune_config import PRESETS as FT_PRESETS
     from dfnet.training.nerf import train_nerf

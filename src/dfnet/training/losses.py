@@ -5,7 +5,7 @@ are stacked to (L, B, C, H, W). Item ``b`` of the real and the rendered batch sh
 holds distinct training frames, so rolling it by one along B gives, for every item, a frame at another
 pose (the official code's negatives).
 
-Triplet distances (selectable, compared in ``bench/apr.py``):
+Triplet distances (selectable, compared in ``bench/ablation.py``):
 
 - ``"official"``: what the official code computes: PyTorch's ``TripletMarginLoss(margin, p=2)`` applied
   to the 5-D tensors, whose p-norm runs over the **last axis only** (image width W); one hinge per

@@ -31,26 +31,26 @@ from dfnet.data.splits import apply_split_rule
 from dfnet.errors import ConfigError
 from dfnet.geometry import perturb_poses
 from dfnet.models.dfnet import build_dfnet, model_payload
-from dfnet.training.apr_config import PRESETS, DfnetTrainConfig, preset
-from dfnet.training.apr_loop import LoopState, TrainData, train_step, validate
-from dfnet.training.apr_views import carve_validation, render_views
+from dfnet.training.dfnet_config import PRESETS, DfnetConfig, preset
+from dfnet.training.dfnet_step import LoopState, TrainData, train_step, validate
+from dfnet.training.dfnet_views import carve_validation, render_views
 from dfnet.training.distributed import any_rank, barrier, init_distributed, sync_batchnorm
 from dfnet.training.runstate import Every, StopRequest, read_run_config, rng_state, set_rng_state, write_run_config
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PRESETS", "DfnetTrainConfig", "preset", "train_dfnet"]
+__all__ = ["PRESETS", "DfnetConfig", "preset", "train_dfnet"]
 
 
-def _resolve_config(out: Path, config: DfnetTrainConfig, resume: bool) -> DfnetTrainConfig:
+def _resolve_config(out: Path, config: DfnetConfig, resume: bool) -> DfnetConfig:
     if not resume:
         if (out / "checkpoint.pt").exists():
             raise ConfigError(f"{out}: already holds a DFNet run; pass resume=True (--resume) or another --out")
         return config
     if not (out / "checkpoint.pt").is_file():
         raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
-    saved = DfnetTrainConfig.from_dict(read_run_config(out, "dfnet")["config"])
-    return DfnetTrainConfig.from_dict({**saved.to_dict(), "epochs": config.epochs, "minutes": config.minutes})
+    saved = DfnetConfig.from_dict(read_run_config(out, "dfnet")["config"])
+    return DfnetConfig.from_dict({**saved.to_dict(), "epochs": config.epochs, "minutes": config.minutes})
 
 
 def _renderer_and_normalization(nerf_run, renderer, device, needed: bool):
@@ -67,7 +67,7 @@ def _renderer_and_normalization(nerf_run, renderer, device, needed: bool):
     return renderer, None
 
 
-def _pairs(out: Path, renderer, d: TrainData, names, cfg: DfnetTrainConfig, bar) -> torch.Tensor:
+def _pairs(out: Path, renderer, d: TrainData, names, cfg: DfnetConfig, bar) -> torch.Tensor:
     cache = out / "pairs.pt"
     if cache.is_file():
         c = load_checkpoint(cache)
@@ -79,7 +79,7 @@ def _pairs(out: Path, renderer, d: TrainData, names, cfg: DfnetTrainConfig, bar)
     return imgs
 
 
-def _refresh_rvs(renderer, d: TrainData, cfg: DfnetTrainConfig, g: torch.Generator) -> None:
+def _refresh_rvs(renderer, d: TrainData, cfg: DfnetConfig, g: torch.Generator) -> None:
     poses = perturb_poses(d.poses.double().cpu(), trans_max=cfg.rvs_trans, rot_max_deg=cfg.rvs_rot_deg,
                           d_max=cfg.rvs_d_max, generator=g).to(d.poses)
     d.rvs_poses = poses
@@ -117,7 +117,7 @@ def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, c
 
 
 def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
-                config: DfnetTrainConfig = PRESETS["7scenes"], resume: bool = False, *,
+                config: DfnetConfig = PRESETS["7scenes"], resume: bool = False, *,
                 renderer=None, device: str | torch.device | None = None, progress: bool = True) -> Path:
     """Train DFNet (or the baseline) on ``data``'s training split; returns the run folder ``out``.
 

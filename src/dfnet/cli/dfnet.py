@@ -52,8 +52,8 @@ def _auto_preset(data: Path) -> str:
 def run_train(o: TrainOptions) -> int:
     import dataclasses
 
-    from dfnet.training.apr import train_dfnet
-    from dfnet.training.apr_config import preset
+    from dfnet.training.dfnet import train_dfnet
+    from dfnet.training.dfnet_config import preset
 
     name = _auto_preset(o.data) if o.preset == "auto" else o.preset
     keys = ("backbone", "weights", "triplet", "triplet_distance", "rvs", "render_pairs", "epochs", "batch_size",
@@ -94,7 +94,7 @@ def format_result(run: Path, r: dict) -> str:
 
 
 def run_eval(o: EvalOptions) -> int:
-    from dfnet.evaluation.apr import evaluate_run
+    from dfnet.evaluation.run_eval import evaluate_run
 
     r = evaluate_run(o.run, o.split, o.refine, o.refine_matching, device=o.device)
     print(json.dumps(r, indent=2) if o.json else format_result(o.run, r))

@@ -1,4 +1,4 @@
-"""``DfnetTrainConfig``: everything the DFNet stage (and the PoseNet-style baseline) is trained with, and presets."""
+"""``DfnetConfig``: everything the DFNet stage (and the PoseNet-style baseline) is trained with, and presets."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from dfnet.training.losses import PoseLossKind, TripletDistance, TripletMode
 
 
 @dataclass(frozen=True)
-class DfnetTrainConfig:
+class DfnetConfig:
     """Options of ``dfnet train`` (paper section 3.1 and 3.3, supplementary; defaults: 7-Scenes)."""
 
     backbone: BackboneName = "vgg16"
@@ -104,18 +104,18 @@ class DfnetTrainConfig:
         return dataclasses.asdict(self)
 
     @staticmethod
-    def from_dict(d: dict[str, Any]) -> DfnetTrainConfig:
-        names = {f.name for f in dataclasses.fields(DfnetTrainConfig)}
+    def from_dict(d: dict[str, Any]) -> DfnetConfig:
+        names = {f.name for f in dataclasses.fields(DfnetConfig)}
         unknown = sorted(set(d) - names)
         if unknown:
             raise ConfigError(f"unknown DFNet training options {unknown}")
         vals = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return DfnetTrainConfig(**vals)
+        return DfnetConfig(**vals)
 
 
-PRESETS: dict[str, DfnetTrainConfig] = {
-    "7scenes": DfnetTrainConfig(),
-    "cambridge": DfnetTrainConfig(input_hw=(240, 427), render_hw=(60, 106), rvs_trans=3.0, rvs_rot_deg=7.5,
+PRESETS: dict[str, DfnetConfig] = {
+    "7scenes": DfnetConfig(),
+    "cambridge": DfnetConfig(input_hw=(240, 427), render_hw=(60, 106), rvs_trans=3.0, rvs_rot_deg=7.5,
                                   rvs_d_max=1.0),
     # CPU preset: the same VGG16 topology at a quarter of the channels (feature heads at 1/8: 8 -> 16),
     # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (ImageNet
@@ -130,7 +130,7 @@ PRESETS: dict[str, DfnetTrainConfig] = {
     # of a 4-minute budget.
     # Exposure jitter (+-1 stop): the test and unlabeled sequences are shot at exposures outside the training
     # range; measured on the 1000-frame scene, 4 CPU-minutes, baseline 0.81 m / 17.1 deg -> 0.59 m / 12.3 deg.
-    "synthetic": DfnetTrainConfig(width_mult=0.25, adapt_channels=8, feature_channels=16, weights="random",
+    "synthetic": DfnetConfig(width_mult=0.25, adapt_channels=8, feature_channels=16, weights="random",
                                   input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper", lr=5e-4,
                                   exposure_jitter=1.0,
                                   rvs_every=5, rvs_trans=0.3, rvs_rot_deg=20.0, plateau_patience=10,
@@ -145,7 +145,7 @@ PRESETS["synthetic-imagenet"] = replace(PRESETS["synthetic"], width_mult=1.0, ad
                                         feature_channels=128, weights="imagenet", lr=1e-4)
 
 
-def preset(name: str, **overrides: Any) -> DfnetTrainConfig:
+def preset(name: str, **overrides: Any) -> DfnetConfig:
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
     return replace(PRESETS[name], **overrides)

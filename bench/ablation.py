@@ -1,6 +1,6 @@
 """DFNet ablation on the synthetic scene at an equal time budget (paper table 4(b), fig. 6a).
 
-Run: ``.venv/bin/python -m bench.apr [--minutes 3] [--work runs/bench-apr] [--threads 1] [--clock process]
+Run: ``.venv/bin/python -m bench.ablation [--minutes 3] [--work runs/bench-apr] [--threads 1] [--clock process]
 [--seeds N]``
 (``--quick`` for a short smoke run). The synthetic scene and its NeRF-H are made in ``--work`` when absent (or pass
 ``--scene``/``--nerf``); every training run whose folder holds a finished ``metrics.json`` is reused, so an
@@ -28,11 +28,11 @@ from dfnet.checkpoint import load_checkpoint
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
 from dfnet.data.normalization import Normalization
-from dfnet.evaluation.apr import evaluate_run
+from dfnet.evaluation.run_eval import evaluate_run
 from dfnet.models.dfnet import load_dfnet
 from dfnet.pipeline.parallel import run_side_by_side
-from dfnet.training.apr import train_dfnet
-from dfnet.training.apr_config import preset
+from dfnet.training.dfnet import train_dfnet
+from dfnet.training.dfnet_config import preset
 from dfnet.training.losses import map_distance, roll_batch
 
 VARIANTS: dict[str, dict] = {
@@ -144,7 +144,8 @@ def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path,
 
 def command(args) -> str:
     """The command line that reproduces a benchmark run (the options that differ from their defaults)."""
-    parts = [f".venv/bin/python -m bench.apr --minutes {args.minutes} --threads {args.threads} --clock {args.clock}"]
+    parts = [f".venv/bin/python -m bench.ablation --minutes {args.minutes} --threads {args.threads} "
+             f"--clock {args.clock}"]
     parts += ["--quick"] * args.quick
     parts += [f"--{k} {v}" for k, v in (("scene", args.scene), ("nerf", args.nerf), ("work", args.work))
               if v is not None and not (k == "work" and v == ROOT / "runs" / "bench-apr")]

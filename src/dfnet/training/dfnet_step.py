@@ -1,4 +1,4 @@
-"""The DFNet training state and one optimisation step (eq. 5); driven by :func:`dfnet.training.apr.train_dfnet`."""
+"""The DFNet training state and one optimisation step (eq. 5); driven by :func:`dfnet.training.dfnet.train_dfnet`."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from torch import Tensor
 from dfnet.errors import TrainingDiverged
 from dfnet.geometry import error_medians, pose12_from_matrix, pose_errors
 from dfnet.models.dfnet import DFNet
-from dfnet.training.apr_config import DfnetTrainConfig
 from dfnet.training.augment import exposure_jitter, jitter_draws
+from dfnet.training.dfnet_config import DfnetConfig
 from dfnet.training.distributed import DistContext, all_gather_cat, all_reduce_sum, average_gradients
 from dfnet.training.losses import feature_loss, pose_loss
 
@@ -62,7 +62,7 @@ class LoopState:
         return LoopState(**d)
 
 
-def _jitter(images: Tensor, cfg: DfnetTrainConfig, step: int, group: int, n: int, shard: slice) -> Tensor:
+def _jitter(images: Tensor, cfg: DfnetConfig, step: int, group: int, n: int, shard: slice) -> Tensor:
     """This rank's ``shard`` of the exposure jitter of a global batch of ``n``, for image ``group`` (0 real,
     1 RVS) of ``step``; the images unchanged when the jitter is off."""
     if cfg.exposure_jitter <= 0:
@@ -72,7 +72,7 @@ def _jitter(images: Tensor, cfg: DfnetTrainConfig, step: int, group: int, n: int
 
 
 def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: Tensor,
-               cfg: DfnetTrainConfig, ctx: DistContext | None = None, step: int = 0) -> dict[str, float]:
+               cfg: DfnetConfig, ctx: DistContext | None = None, step: int = 0) -> dict[str, float]:
     """One Adam step of eq. 5 on the frames ``idx``: pose loss of real (+ rendered) images, the feature
     loss between real and rendered features, and the RVS pose loss. Returns the loss terms. ``step`` (the
     run's step count) seeds the exposure jitter.

@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-import dfnet.training.apr as apr_mod
+import dfnet.training.dfnet as apr_mod
 from dfnet.checkpoint import load_checkpoint
 from dfnet.errors import ConfigError
-from dfnet.evaluation.apr import evaluate_run, predict_split
+from dfnet.evaluation.run_eval import evaluate_run, predict_split
 from dfnet.models.dfnet import load_dfnet
-from dfnet.training.apr import DfnetTrainConfig, train_dfnet
-from tests.training.apr_fakes import HW, FloorRenderer, make_floor_scene
+from dfnet.training.dfnet import DfnetConfig, train_dfnet
+from tests.training.dfnet_fakes import HW, FloorRenderer, make_floor_scene
 
-TINY = DfnetTrainConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=HW,
+TINY = DfnetConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=HW,
                         render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=2, epochs=2,
                         val_fraction=0.15, render_batch=16)
 
