@@ -58,16 +58,59 @@ def heading(text: str, title: str = "") -> str:
     return f"## {text}" + (f" ({title})" if title else "")
 
 
-def write_section(name: str, markdown: str, results: dict, docs: Path = ROOT / "docs" / "benchmarks.md") -> None:
+BENCHMARKS = ROOT / "docs" / "benchmarks.md"
+HAND_WRITTEN_TAIL = "## Measurements behind the defaults"
+"""The heading of docs/benchmarks.md's closing hand-written notes; a new section is put above it."""
+
+
+def save_results(name: str, results: dict) -> None:
+    """Write docs/bench-NAME.json (the results behind section NAME, or behind one column of a combined one)."""
     atomic_write_json(results_path(name), results)
+
+
+def load_results(names: list[str], has: tuple[str, ...] = ()) -> dict[str, dict]:
+    """The saved results of each section in ``names`` that has a JSON file holding every key in ``has``."""
+    found = {}
+    for name in names:
+        path = results_path(name)
+        if path.exists():
+            res = json.loads(path.read_text())
+            if all(k in res for k in has):
+                found[name] = res
+    return found
+
+
+def write_markdown(name: str, markdown: str, docs: Path = BENCHMARKS, drop: tuple[str, ...] = ()) -> None:
+    """Put ``markdown`` between section NAME's markers (appended when new) and delete the sections in ``drop``
+    (variants that a combined section now shows as columns)."""
     text = docs.read_text() if docs.exists() else "# Benchmarks\n"
     start, end = f"<!-- section:{name} -->", f"<!-- /section:{name} -->"
     block = f"{start}\n{markdown.strip()}\n{end}"
     if start in text:
         text = re.sub(re.escape(start) + r".*?" + re.escape(end), lambda _: block, text, flags=re.S)
+    elif HAND_WRITTEN_TAIL in text:  # new sections go above the hand-written notes that end the file
+        head, tail = text.split(HAND_WRITTEN_TAIL, 1)
+        text = head.rstrip() + "\n\n" + block + "\n\n" + HAND_WRITTEN_TAIL + tail
     else:
         text = text.rstrip() + "\n\n" + block + "\n"
+    for other in drop:
+        if other != name:
+            text = re.sub(r"\n*" + re.escape(f"<!-- section:{other} -->") + r".*?"
+                          + re.escape(f"<!-- /section:{other} -->"), "", text, flags=re.S)
     atomic_write_text(docs, text)
+
+
+def write_section(name: str, markdown: str, results: dict, docs: Path = BENCHMARKS) -> None:
+    """docs/bench-NAME.json and section NAME of docs/benchmarks.md."""
+    save_results(name, results)
+    write_markdown(name, markdown, docs)
+
+
+def table(header: list[str], rows: list[list[str]], blank: str = "-") -> list[str]:
+    """A markdown table; value columns (after the first) that hold only ``blank`` are left out."""
+    keep = [0] + [j for j in range(1, len(header)) if any(r[j] != blank for r in rows)]
+    lines = ["| " + " | ".join(header[j] for j in keep) + " |", "|" + "---|" * len(keep)]
+    return lines + ["| " + " | ".join(r[j] for j in keep) + " |" for r in rows]
 
 
 def dump(obj) -> str:

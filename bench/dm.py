@@ -2,8 +2,10 @@
 
 Run: ``.venv/bin/python -m bench.dm [--work bench-out/dm] [--minutes 1.5]`` (reuse runs with ``--nerf``,
 ``--nerf-frame``, ``--dfnet``; ``--quick`` for a short smoke run). Stages whose output folder exists
-are reused, so an interrupted run continues. Writes the ``dm`` section of docs/benchmarks.md,
-docs/bench-dm.json and docs/dm_offset_curve.png.
+are reused, so an interrupted run continues. Writes docs/bench-SECTION.json and docs/SECTION_offset_curve.png
+(``--section``, default ``dm``: one variant of the benchmark, such as another scene or DFNet run) and then
+rebuilds the ``dm`` section of docs/benchmarks.md from every saved variant, one column each (VARIANTS);
+``--render-only`` only rebuilds it.
 
 1. L_dm against pose offset (paper fig. 5) for the feature loss (both cosine forms) and the photometric
    loss, under exposure changes of the query.
@@ -26,7 +28,18 @@ from pathlib import Path
 
 import torch
 
-from bench._report import ROOT, add_section_args, command_line, heading, machine, results_path, write_section
+from bench._report import (
+    ROOT,
+    add_section_args,
+    command_line,
+    heading,
+    load_results,
+    machine,
+    results_path,
+    save_results,
+    table,
+    write_markdown,
+)
 from bench.dm_curves import monotone_prefix, offset_losses, plot_curves
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
@@ -36,6 +49,7 @@ from dfnet.localization.localize import RunLocalizer
 from dfnet.localization.matching import MatchingConfig
 from dfnet.localization.refine import RefineConfig, refine_config_for_run
 from dfnet.pipeline.parallel import run_side_by_side
+from dfnet.runs import load_run
 from dfnet.training.finetune import finetune
 from dfnet.training.finetune_config import PRESETS, FinetuneConfig
 
@@ -81,14 +95,14 @@ def errors_on(run: Path, scene: Path, split: str) -> dict:
     loc = RunLocalizer(run)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), split, loc.hw).to(loc.device)
     pred = torch.cat([loc.predict_apr(frames.images[i:i + 32]) for i in range(0, len(frames), 32)])
-    t, r = pose_errors(pred.cpu(), frames.world_from_cam.cpu())
+    t, r = pose_errors(pred.cpu(), frames.world_from_cam_apr.cpu())
     s = summarize_errors(t.numpy(), r.numpy())
     return {k: s[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "n")}
 
 
 def run_summary(run: Path) -> dict:
     """How a DFNet run was trained (its config.json and metrics.json), for the section's header."""
-    cfg = json.loads((run / "config.json").read_text())["config"]
+    cfg = load_run(run, "dfnet").config
     m = json.loads((run / "metrics.json").read_text())
     keys = ("backbone", "width_mult", "weights", "lr", "minutes", "budget_clock")
     return {**{k: cfg[k] for k in keys}, "steps": m["steps"], "stop_reason": m["stop_reason"]}
@@ -111,14 +125,15 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
     loc = RunLocalizer(run)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
     idx = torch.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().long()
-    images, gt, k, hist = frames.images[idx], frames.world_from_cam[idx], frames.intrinsics[idx], frames.histograms[idx]
+    images, gt = frames.images[idx], frames.world_from_cam_apr[idx]
+    k, hist = frames.intrinsics[idx], frames.histograms[idx]
     init = loc.predict_apr(images)
     t0, r0 = pose_errors(init.cpu(), gt.cpu())
     before = error_medians(t0, r0)
     res: dict = {"n_frames": len(idx), "before": {"median_t_m": before[0], "median_r_deg": before[1]}, "runs": []}
     for cname, rc in cfgs.items():
         # the setting's rates and update with the run's own matching, of the kind the setting names
-        own = refine_config_for_run(loc.cfg, loc.hw, rc.matching.matching)
+        own = refine_config_for_run(loc.info, rc.matching.matching)
         loc.refine_config = dataclasses.replace(rc, matching=own.matching)
         for n in steps:
             t_start = time.perf_counter()
@@ -133,64 +148,112 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
     return res
 
 
-def _row(name: str, e: dict) -> str:
-    med = f"{e['median_t_m']:.3f} m / {e['median_r_deg']:.2f}°"
-    return f"| {name} | {med} | {e['mean_t_m']:.3f} m / {e['mean_r_deg']:.2f}° |"
+VARIANTS = {"dm": "route walk", "dm-imagenet": "ImageNet VGG16", "dm-unl-test": "unlabeled on the test walk",
+            "dm-unl-occluded": "occluded unlabeled"}
+"""The benchmark's saved variants (``--section`` of each run, so docs/bench-SECTION.json) and their column
+headings in the ``dm`` section, in column order. A section not listed here gets a column after these, headed
+by its ``--title``."""
 
 
-def _dfnet_line(r: dict | None) -> list[str]:
+def _pose(e: dict, key: str = "median") -> str:
+    return f"{e[f'{key}_t_m']:.3f} m / {e[f'{key}_r_deg']:.2f}°"
+
+
+def _errors(e: dict | None) -> str:
+    return "-" if e is None else f"{_pose(e)} (mean {_pose(e, 'mean')})"
+
+
+def _dfnet_run(r: dict | None) -> str:
     if not r:
-        return []
-    return [f"DFNet run: {r['backbone']} at width {r['width_mult']}, initial weights `{r['weights']}`, Adam "
-            f"{r['lr']:g}, {r['minutes']:g} min of {r['budget_clock']} time ({r['steps']} steps, stopped by "
-            f"{r['stop_reason']}).", ""]
+        return "-"
+    return (f"{r['backbone']} at width {r['width_mult']}, initial weights `{r['weights']}`, Adam {r['lr']:g}, "
+            f"{r['minutes']:g} min of {r['budget_clock']} time ({r['steps']} steps, stopped by {r['stop_reason']})")
 
 
-def markdown(res: dict, cmd: str) -> str:
-    lines = [heading("Direct feature matching (DFNet_dm, refinement, L_dm vs offset)", res.get("title", "")), "",
-             f"Command: `{cmd}`. Machine: {res['machine']}. Synthetic scene, CPU preset, clean protocol "
-             f"(unlabeled = the scene's third sequence; test never trained on). Fine-tuning budget "
-             f"{res['minutes']} min of {res.get('clock', 'wall')} time each. {res.get('load_note', '')}", "",
-             *_dfnet_line(res.get("dfnet_run")),
-             "### Table 4(b)-style ablation (test sequence; median and mean)", "",
-             "| method | median | mean |", "|---|---|---|"]
-    lines.append(_row("DFNet", res["dfnet"]["test"]))
-    for key, name in res["ablation_names"].items():
-        if key in res["finetune"]:
-            lines.append(_row(name, res["finetune"][key]["test"]))
-    lines += ["", "Exposure-varied unlabeled frames (what the fine-tuning saw, labels only for this report):", "",
-              "| method | median | mean |", "|---|---|---|", _row("DFNet", res["dfnet"]["unlabeled"])]
-    for key, name in res["ablation_names"].items():
-        if key in res["finetune"]:
-            lines.append(_row(name, res["finetune"][key]["unlabeled"]))
-    lines += ["", "Held-out matching loss (the selection signal) at step 0 and at the selected step:", "",
-              "| method | steps | held-out loss | selected step |", "|---|---|---|---|"]
-    for key, name in res["ablation_names"].items():
-        if key in res["finetune"]:
-            f = res["finetune"][key]
-            lines.append(f"| {name} | {f['steps']} | {f['holdout_loss'][0]:.4f} -> {f['holdout_loss'][1]:.4f} | "
-                         f"{f['best_step']} |")
-    lines += ["", "### Table 6(a)-style feature levels (test)", "", "| levels | median | mean |", "|---|---|---|"]
-    for key, name in (("feature", "F"), ("levels01", "F+M"), ("levels012", "F+M+C")):
-        if key in res["finetune"]:
-            lines.append(_row(name, res["finetune"][key]["test"]))
-    ref = res.get("refine", {})
-    if ref and "refine_command" in res:
-        note = f" {res['refine_load_note']}" if res.get("refine_load_note") else ""
-        lines += ["", f"Refinement tables rerun with `{res['refine_command']}` on the same runs.{note}"]
-    for run_name, r in ref.items():
-        lines += ["", f"### Test-time refinement of {run_name} ({r['n_frames']} test frames)", "",
-                  f"Before: median {r['before']['median_t_m']:.3f} m / {r['before']['median_r_deg']:.2f}°.", "",
-                  "| update, lr_rot / lr_trans | N | median after | loss before -> after | ms / image |",
-                  "|---|---|---|---|---|"]
-        for x in r["runs"]:
-            lines.append(f"| {x['config']} | {x['steps']} | {x['median_t_m']:.3f} m / "
-                         f"{x['median_r_deg']:.2f}° | {x['loss'][0]:.4f} -> {x['loss'][1]:.4f} | {x['ms_per_image']} |")
-    c = res["curves"]
-    lines += ["", "### L_dm against pose offset (paper fig. 5)", "", f"![loss vs offset]({curve_png(res).name})", "",
-              f"Feature loss (per_channel) monotone up to {c['trans_m'][c['mono_upto']]} m and "
-              f"{c['rot_deg'][c['mono_upto']]}° for every exposure: translation {c['monotone']['trans']}, "
-              f"rotation {c['monotone']['rot']}."]
+def saved_variants() -> dict[str, dict]:
+    """Every saved result of this benchmark: the sections of VARIANTS, then any other docs/bench-dm-*.json
+    of this benchmark (the research scripts' files, which lack its keys, are skipped)."""
+    others = sorted(p.stem.removeprefix("bench-") for p in (ROOT / "docs").glob("bench-dm-*.json"))
+    found = load_results(list(dict.fromkeys([*VARIANTS, *others])), has=("finetune", "curves", "dfnet"))
+    return {name: {**res, "section": name} for name, res in found.items()}
+
+
+def _column(name: str, res: dict) -> str:
+    return VARIANTS.get(name) or res.get("title") or name
+
+
+def markdown(variants: dict[str, dict]) -> str:
+    """The ``dm`` section: one column per saved variant."""
+    cols = {name: _column(name, res) for name, res in variants.items()}
+    vs = list(variants.values())
+    names = {k: v for res in vs for k, v in res["ablation_names"].items()}
+    lines = [heading("Direct feature matching (DFNet_dm, refinement, L_dm vs offset)"), "",
+             "Synthetic scene, CPU preset, clean protocol (unlabeled = the scene's third sequence; test never "
+             "trained on). One column per variant: the scene's unlabeled walk or the DFNet run differs. Each column "
+             "is docs/bench-SECTION.json, written by its command below; `python -m bench.dm --render-only` "
+             "rebuilds this section from those files, so rerunning one variant updates its column.", "",
+             *table(["variant", "section", "machine", "fine-tuning budget (each)", "DFNet run"],
+                    [[cols[n], f"`{n}`", r["machine"], f"{r['minutes']} min of {r.get('clock', 'wall')} time",
+                      _dfnet_run(r.get("dfnet_run"))] for n, r in variants.items()]), ""]
+    for n, r in variants.items():
+        note = f" {r['load_note']}" if r.get("load_note") else ""
+        refine = ""
+        if r.get("refine_command"):
+            rnote = f" {r['refine_load_note']}" if r.get("refine_load_note") else ""
+            refine = f" Refinement tables rerun with `{r['refine_command']}` on the same runs.{rnote}"
+        what = f" ({r['title']})" if r.get("title") else ""
+        lines.append(f"- {cols[n]}{what}: `{r.get('command', 'python -m bench.dm')}`.{note}{refine}")
+    header = ["method", *cols.values()]
+
+    def rows(split: str) -> list[list[str]]:
+        out = [["DFNet", *(_errors(r["dfnet"][split]) for r in vs)]]
+        return out + [[name, *(_errors(r["finetune"][k][split]) if k in r["finetune"] else "-" for r in vs)]
+                      for k, name in names.items()]
+
+    def holdout(f: dict | None) -> str:
+        if f is None:
+            return "-"
+        return f"{f['holdout_loss'][0]:.4f} -> {f['holdout_loss'][1]:.4f} (step {f['best_step']} of {f['steps']})"
+
+    lines += ["", "### Table 4(b)-style ablation (test sequence; median, mean in parentheses)", "",
+              *table(header, rows("test")), "",
+              "Exposure-varied unlabeled frames (what the fine-tuning saw, labels only for this report):", "",
+              *table(header, rows("unlabeled")), "",
+              "Held-out matching loss (the selection signal) at step 0 and at the selected step:", "",
+              *table(header, [[name, *(holdout(r["finetune"].get(k)) for r in vs)] for k, name in names.items()
+]), "",
+              "### Table 6(a)-style feature levels (test)", "",
+              *table(["levels", *cols.values()],
+                     [[name, *(_errors(r["finetune"][k]["test"]) if k in r["finetune"] else "-" for r in vs)]
+                      for k, name in (("feature", "F"), ("levels01", "F+M"), ("levels012", "F+M+C"))])]
+    for run in dict.fromkeys(k for r in vs for k in r.get("refine", {})):
+        refs = [r.get("refine", {}).get(run) for r in vs]
+        settings = dict.fromkeys((x["config"], x["steps"]) for ref in refs if ref for x in ref["runs"])
+
+        def after(ref: dict | None, setting: tuple) -> str:
+            x = next((x for x in ref["runs"] if (x["config"], x["steps"]) == setting), None) if ref else None
+            if x is None:
+                return "-"
+            loss = f"{x['loss'][0]:.4f} -> {x['loss'][1]:.4f}"
+            return f"{x['median_t_m']:.3f} m / {x['median_r_deg']:.2f}° ({loss}, {x['ms_per_image']} ms)"
+
+        lines += ["", f"### Test-time refinement of {run}", "",
+                  "Median after N steps (matching loss before -> after, ms per image), by update and "
+                  "lr_rot / lr_trans.", "",
+                  *table(["update, lr_rot / lr_trans, N", *cols.values()],
+                         [["test frames", *(str(ref["n_frames"]) if ref else "-" for ref in refs)],
+                          ["before", *(f"{ref['before']['median_t_m']:.3f} m / {ref['before']['median_r_deg']:.2f}°"
+                                       if ref else "-" for ref in refs)],
+                          *([f"{c}, N = {k}", *(after(ref, (c, k)) for ref in refs)] for c, k in settings)])]
+
+    def monotone(c: dict) -> str:
+        return (f"up to {c['trans_m'][c['mono_upto']]} m and {c['rot_deg'][c['mono_upto']]}° for every exposure: "
+                f"translation {c['monotone']['trans']}, rotation {c['monotone']['rot']}")
+
+    lines += ["", "### L_dm against pose offset (paper fig. 5)", "",
+              *table(["", *cols.values()],
+                     [["curves", *(f"![loss vs offset, {cols[n]}]({curve_png(r).name})" for n, r in variants.items())],
+                      ["feature loss (per_channel) monotone", *(monotone(r["curves"]) for r in vs)]])]
     return "\n".join(lines)
 
 
@@ -224,14 +287,19 @@ def main() -> None:
                     help="fine-tune this many variants side by side, one process and one torch thread each")
     ap.add_argument("--keep-refine", action="store_true",
                     help="reuse the refinement tables of docs/bench-dm.json when they are of the same DFNet run")
+    ap.add_argument("--render-only", action="store_true",
+                    help="only rebuild the dm section of docs/benchmarks.md from the saved docs/bench-dm*.json")
     ap.add_argument("--refine-only", action="store_true",
                     help="rerun only the refinement tables on the runs of the saved results")
     add_section_args(ap, "dm")
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
+    if a.render_only:
+        render()
+        return
     if a.refine_only:
-        res = json.loads(results_path(a.section).read_text())
+        res = {**json.loads(results_path(a.section).read_text()), "section": a.section}
         res["refine"] = refine_all(res, a.refine_frames, tuple(a.refine_steps), a.parallel)
         res["refine_load_note"] = a.load_note
         res["refine_command"] = command_line("bench.dm", sys.argv[1:], drop=("--load-note", "--title"))
@@ -326,9 +394,16 @@ def curve_png(res: dict) -> Path:
 
 
 def _save(res: dict) -> None:
+    """Save this variant's results and rebuild the ``dm`` section from every saved variant."""
+    save_results(res.get("section", "dm"), res)
     if "curves" in res and "dfnet" in res:
-        cmd = res.get("command", f"python -m bench.dm --minutes {res['minutes']}")
-        write_section(res.get("section", "dm"), markdown(res, cmd), res)
+        render()
+
+
+def render() -> None:
+    """The ``dm`` section from docs/bench-dm*.json (the per-variant sections it replaces are removed)."""
+    variants = saved_variants()
+    write_markdown("dm", markdown(variants), drop=tuple(variants))
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """How much can fine-tuning on the unlabeled sequence lower the test error at all? (clean protocol)
 
-Run: ``.venv/bin/python -m bench.research.dm_ceiling --dfnet RUN --nerf NERF_RUN --scene SCENE``. Writes the
-``dm-ceiling`` section of docs/benchmarks.md and docs/bench-dm-ceiling.json (``--section`` names
-another).
+Run: ``.venv/bin/python -m bench.research.dm_ceiling --dfnet RUN --nerf NERF_RUN --scene SCENE``. Writes
+docs/bench-SECTION.json (``--section``, default ``dm-ceiling``: one variant) and rebuilds the ``dm-ceiling``
+section of docs/benchmarks.md from every saved variant, one column each (VARIANTS); ``--render-only`` only
+rebuilds it.
 
 DFNet_dm learns from the unlabeled frames through the matching loss, so however good the loss, it can do
 no better than fine-tuning on those frames with their poses known. This benchmark fine-tunes a copy of the
@@ -23,15 +24,25 @@ from pathlib import Path
 
 import torch
 
-from bench._report import add_section_args, command_line, heading, machine, write_section
+from bench._report import (
+    ROOT,
+    add_section_args,
+    command_line,
+    heading,
+    load_results,
+    machine,
+    save_results,
+    table,
+    write_markdown,
+)
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.geometry import error_medians, pose12_from_matrix, pose_errors
 from dfnet.localization.localize import RunLocalizer
-from dfnet.localization.matching import MatchingConfig
 from dfnet.localization.refine import refine_config_for_run
 from dfnet.models.dfnet import load_dfnet
-from dfnet.training.finetune import batch_loss, finetune_step, freeze, freeze_batchnorm, predicted_pose
+from dfnet.training.finetune import batch_loss, finetune_step, freeze_batchnorm, predicted_pose, trainable_models
+from dfnet.training.finetune_config import FinetuneConfig, matching_config
 
 
 def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
@@ -41,7 +52,7 @@ def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:
 
 def pseudo_labels(loc: RunLocalizer, frames: Frames, steps: int, batch: int = 20) -> torch.Tensor:
     """Poses of ``frames`` after ``steps`` of photometric refinement from the regressor's predictions."""
-    loc.refine_config = refine_config_for_run(loc.cfg, loc.hw, "photometric")
+    loc.refine_config = refine_config_for_run(loc.info, "photometric")
     init = loc.predict_apr(frames.images)
     return torch.cat([loc.refine(frames.images[s], init[s], frames.intrinsics[s], frames.histograms[s],
                                  steps).world_from_cam_apr
@@ -65,7 +76,7 @@ def fine_tune_on(run: Path, frames: Frames, targets: torch.Tensor, test: Frames,
             pred = torch.cat([predicted_pose(model, test.images[i:i + 32]) for i in range(0, len(test), 32)])
         model.train()
         freeze_batchnorm(model)
-        return medians(pred, test.world_from_cam)
+        return medians(pred, test.world_from_cam_apr)
 
     curve = [{"epoch": 0, "test": on_test()}]
     for epoch in range(1, epochs + 1):
@@ -86,13 +97,10 @@ def fit_few(loc: RunLocalizer, frames: Frames, n: int, steps: int, lr: float = 1
     """DFNet_dm's feature-matching steps (batch 1) on ``n`` evenly spread ``frames`` only: their mean L_dm and
     median pose error every ``every`` steps (the frames it trains on, so this measures the loss, not
     generalisation)."""
-    model, extractor = load_dfnet(loc.run, "cpu"), load_dfnet(loc.run, "cpu")
-    freeze(extractor)
-    mc = MatchingConfig(render_scale=loc.refine_config.matching.render_scale)
+    cfg = FinetuneConfig(lr=lr, render_scale=loc.refine_config.matching.render_scale)
+    extractor, model, params = trainable_models(loc.run, cfg, "cpu")
+    mc = matching_config(cfg)
     sub = torch.linspace(0, len(frames) - 1, n).round().long()
-    model.train()
-    freeze_batchnorm(model)
-    params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=lr)
     g = torch.Generator().manual_seed(seed)
 
@@ -100,7 +108,7 @@ def fit_few(loc: RunLocalizer, frames: Frames, n: int, steps: int, lr: float = 1
         model.eval()
         with torch.no_grad():
             loss = float(batch_loss(model, extractor, loc.renderer, frames, sub, mc).mean())
-            err = medians(predicted_pose(model, frames.images[sub]), frames.world_from_cam[sub])
+            err = medians(predicted_pose(model, frames.images[sub]), frames.world_from_cam_apr[sub])
         model.train()
         freeze_batchnorm(model)
         return {"step": step, "loss": round(loss, 4), "median": err}
@@ -116,9 +124,9 @@ def fit_few(loc: RunLocalizer, frames: Frames, n: int, steps: int, lr: float = 1
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--dfnet", type=Path, required=True)
-    ap.add_argument("--nerf", type=Path, required=True)
-    ap.add_argument("--scene", type=Path, required=True)
+    ap.add_argument("--dfnet", type=Path)
+    ap.add_argument("--nerf", type=Path)
+    ap.add_argument("--scene", type=Path)
     ap.add_argument("--refine-steps", type=int, default=50)
     ap.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate of the pose-loss fine-tuning")
     ap.add_argument("--epochs", type=int, default=30)
@@ -126,41 +134,94 @@ def main() -> None:
     ap.add_argument("--fit-steps", type=int, default=400, help="DFNet_dm steps of the L_dm fitting check")
     add_section_args(ap, "dm-ceiling")
     ap.add_argument("--note", default="", help="where the runs come from, printed with the results")
+    ap.add_argument("--render-only", action="store_true",
+                    help="only rebuild the dm-ceiling section from the saved docs/bench-dm-ceiling*.json")
     a = ap.parse_args()
+    if a.render_only:
+        render()
+        return
+    if not (a.dfnet and a.nerf and a.scene):
+        ap.error("--dfnet, --nerf and --scene are required (except with --render-only)")
     torch.set_num_threads(1)
     t0 = time.process_time()
     loc = RunLocalizer(a.dfnet, "cpu", nerf_run=a.nerf)
     scene = load_scene(a.scene, normalization=loc.normalization)
     unlabeled, test = load_frames(scene, "unlabeled", loc.hw), load_frames(scene, "test", loc.hw)
-    before = medians(loc.predict_apr(unlabeled.images), unlabeled.world_from_cam)
+    before = medians(loc.predict_apr(unlabeled.images), unlabeled.world_from_cam_apr)
     labels = pseudo_labels(loc, unlabeled, a.refine_steps)
     res = {"machine": machine(), "dfnet": str(a.dfnet), "lr": a.lr, "epochs": a.epochs,
            "refine_steps": a.refine_steps, "unlabeled_before": before,
-           "pseudo_labels": medians(labels, unlabeled.world_from_cam),
+           "pseudo_labels": medians(labels, unlabeled.world_from_cam_apr),
            "pseudo": fine_tune_on(a.dfnet, unlabeled, labels, test, a.lr, a.epochs),
-           "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam, test, a.lr, a.epochs),
+           "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam_apr, test, a.lr, a.epochs),
            "fit": fit_few(loc, unlabeled, a.fit_frames, a.fit_steps),
            "cpu_s": round(time.process_time() - t0)}
-    cmd = command_line("bench.research.dm_ceiling", sys.argv[1:], drop=("--note",))
-    lines = [heading("Fine-tuning on the unlabeled sequence: what it can reach at most", a.title), "",
-             f"Command: `{cmd}`.{(' ' + a.note) if a.note else ''}",
-             f"Machine: {res['machine']}; one thread, {res['cpu_s']} CPU-s. The DFNet run's pose "
-             f"regressor (BatchNorm frozen) fine-tuned on the {len(unlabeled)} unlabeled frames with the pose loss "
-             f"(Adam {a.lr:g}, batch 4) toward pseudo-labels from {a.refine_steps} steps of photometric "
-             "refinement, or toward their true poses (which the clean protocol never has). Unlabeled median "
-             f"before: {before[0]:.3f} m / {before[1]:.2f}°; pseudo-labels: {res['pseudo_labels'][0]:.3f} m / "
-             f"{res['pseudo_labels'][1]:.2f}°.", "",
-             "| epoch | test median, pseudo-labels | test median, true poses |", "|---|---|---|"]
-    for p, t in zip(res["pseudo"], res["true"], strict=True):
-        lines.append(f"| {p['epoch']} | {p['test'][0]:.3f} m / {p['test'][1]:.2f}° | "
-                     f"{t['test'][0]:.3f} m / {t['test'][1]:.2f}° |")
-    lines += ["", f"L_dm fitting check: DFNet_dm's own steps (feature matching, Adam 1e-5, batch 1) on "
-              f"{a.fit_frames} unlabeled frames only; their mean L_dm and median error as it fits them.", "",
-              "| step | L_dm | median error |", "|---|---|---|"]
-    lines += [f"| {f['step']} | {f['loss']:.4f} | {f['median'][0]:.3f} m / {f['median'][1]:.2f}° |" for f in res["fit"]]
-    md = "\n".join(lines)
-    print(md)
-    write_section(a.section, md, res)
+    res.update(command=command_line("bench.research.dm_ceiling", sys.argv[1:], drop=("--note",)), note=a.note,
+               title=a.title, n_unlabeled=len(unlabeled), fit_frames=a.fit_frames)
+    save_results(a.section, res)
+    render()
+
+
+VARIANTS = {"dm-ceiling": "route walk", "dm-ceiling-unl-test": "unlabeled on the test walk",
+            "dm-ceiling-demo": "the demo's DFNet"}
+"""The saved variants (``--section`` of each run, so docs/bench-SECTION.json) and their column headings in
+the ``dm-ceiling`` section, in column order; another saved docs/bench-dm-ceiling-*.json gets a column after
+these, headed by its ``--title``."""
+
+
+def render() -> None:
+    """The ``dm-ceiling`` section from docs/bench-dm-ceiling*.json (the per-variant sections it replaces are
+    removed)."""
+    others = sorted(p.stem.removeprefix("bench-") for p in (ROOT / "docs").glob("bench-dm-ceiling-*.json"))
+    variants = load_results(list(dict.fromkeys([*VARIANTS, *others])), has=("pseudo", "true", "fit"))
+    write_markdown("dm-ceiling", markdown(variants), drop=tuple(variants))
+
+
+def _pose(m: list[float]) -> str:
+    return f"{m[0]:.3f} m / {m[1]:.2f}°"
+
+
+def markdown(variants: dict[str, dict]) -> str:
+    """The ``dm-ceiling`` section: one column per saved variant (two for the epoch table)."""
+    cols = {n: VARIANTS.get(n) or r.get("title") or n for n, r in variants.items()}
+    vs = list(variants.values())
+    lines = [heading("Fine-tuning on the unlabeled sequence: what it can reach at most"), "",
+             "The DFNet run's pose regressor (BatchNorm frozen) fine-tuned on the unlabeled frames with the pose "
+             "loss (batch 4) toward pseudo-labels from photometric refinement of its own predictions, or toward "
+             "their true poses (which the clean protocol never has). One column per variant; each is "
+             "docs/bench-SECTION.json, written by its command below; `python -m bench.research.dm_ceiling "
+             "--render-only` rebuilds this section from those files.", "",
+             *table(["variant", "section", "machine, CPU time", "unlabeled frames", "Adam lr, epochs",
+                     "refinement steps", "unlabeled median before", "pseudo-labels"],
+                    [[cols[n], f"`{n}`", f"{r['machine']}; one thread, {r['cpu_s']} CPU-s",
+                      str(r.get("n_unlabeled", "-")), f"{r['lr']:g}, {r['epochs']}", str(r["refine_steps"]),
+                      _pose(r["unlabeled_before"]), _pose(r["pseudo_labels"])] for n, r in variants.items()]), ""]
+    for n, r in variants.items():
+        what = f" ({r['title']})" if r.get("title") else ""
+        note = f" {r['note']}" if r.get("note") else ""
+        lines.append(f"- {cols[n]}{what}: `{r.get('command', 'python -m bench.research.dm_ceiling')}`.{note}")
+    epochs = list(dict.fromkeys(p["epoch"] for r in vs for p in r["pseudo"]))
+
+    def at(curve: list[dict], key: str, value: int) -> str:
+        x = next((x for x in curve if x[key] == value), None)
+        return "-" if x is None else _pose(x["test"])
+
+    lines += ["", "Test median as the fine-tuning trains:", "",
+              *table(["epoch", *(f"{c}: {k}" for c in cols.values() for k in ("pseudo-labels", "true poses"))],
+                     [[str(e), *(at(r[k], "epoch", e) for r in vs for k in ("pseudo", "true"))] for e in epochs])]
+    steps = list(dict.fromkeys(f["step"] for r in vs for f in r["fit"]))
+
+    def fit(r: dict, step: int) -> str:
+        f = next((f for f in r["fit"] if f["step"] == step), None)
+        return "-" if f is None else f"{f['loss']:.4f}, {_pose(f['median'])}"
+
+    lines += ["", "L_dm fitting check: DFNet_dm's own steps (feature matching, Adam 1e-5, batch 1) on a few "
+              "unlabeled frames only (" + ", ".join(f"{cols[n]}: {r.get('fit_frames', '-')}" for n, r in
+                                                     variants.items()) + "); their mean L_dm and median error "
+              "as it fits them.", "",
+              *table(["step", *(f"{c}: L_dm, median error" for c in cols.values())],
+                     [[str(s), *(fit(r, s) for r in vs)] for s in steps])]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
