@@ -25,14 +25,16 @@ import torch
 
 from bench._report import ROOT, machine, write_section
 from dfnet.checkpoint import load_checkpoint
+from dfnet.config import preset
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
 from dfnet.data.normalization import Normalization
 from dfnet.evaluation.run_eval import evaluate_run
 from dfnet.models.dfnet import load_dfnet
 from dfnet.pipeline.parallel import run_side_by_side
+from dfnet.runs import load_run
 from dfnet.training.dfnet import train_dfnet
-from dfnet.training.dfnet_config import preset
+from dfnet.training.dfnet_config import PRESETS
 from dfnet.training.losses import map_distance, roll_batch
 
 VARIANTS: dict[str, dict] = {
@@ -67,11 +69,11 @@ def ensure_scene_and_nerf(work: Path, scene: Path | None, nerf: Path | None, ner
     if nerf is None:
         nerf = work / "nerf"
         if not (nerf / "model.pt").is_file():
-            from dfnet.training.nerf import preset as nerf_preset
             from dfnet.training.nerf import train_nerf
+            from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
             log(f"training NeRF-H for {nerf_steps} steps in {nerf}")
-            cfg = nerf_preset("synthetic", minutes=None, steps=nerf_steps)
+            cfg = preset(NERF_PRESETS, "synthetic", steps=nerf_steps)
             train_nerf(scene, nerf, cfg, resume=(nerf / "checkpoint.pt").is_file())
     return scene, nerf
 
@@ -83,9 +85,8 @@ def feature_stats(run: Path, scene: Path, n: int = 32) -> dict:
     if not (run / "pairs.pt").is_file():
         return {}
     pairs = load_checkpoint(run / "pairs.pt")
-    cfg = json.loads((run / "config.json").read_text())["config"]
     sc = load_scene(scene, normalization=Normalization.load(run / "normalization.json"))
-    frames = load_frames(sc, "train", tuple(cfg["input_hw"]))
+    frames = load_frames(sc, "train", load_run(run, "dfnet").input_hw)
     pos = {name: i for i, name in enumerate(frames.names)}
     idx = torch.tensor([pos[name] for name in pairs["names"][:n]])
     model = load_dfnet(run, "cpu")
@@ -116,7 +117,7 @@ def start_from_shorter(out: Path, shorter: Path) -> None:
 def train_pending(jobs: list[tuple[Path, dict]], scene: Path, nerf: Path, minutes: float, workers: int) -> None:
     """Train every ``(run folder, overrides)`` without a finished ``metrics.json``, ``workers`` side by side
     (one process and one torch thread each)."""
-    todo = [(out, preset("synthetic", minutes=minutes, **ov)) for out, ov in jobs
+    todo = [(out, preset(PRESETS, "synthetic", minutes=minutes, **ov)) for out, ov in jobs
             if not (out / "metrics.json").is_file()]
     for out, _ in todo:
         log(f"training {out.name} for {minutes} min -> {out}")

@@ -47,8 +47,8 @@ def main() -> None:
     kitchen = DATA / "7scenes-redkitchen-seq01-150-199"
     s = load_scene(kitchen, dfnet_setup=SETUP / "7Scenes/redkitchen")
     diff = float(np.abs(s.poses("all", "apr") - official_apr(kitchen, s.names)).max())
-    raw = float(max(np.abs(s.world_from_cam[i] - np.loadtxt(kitchen / n.replace(".color.png", ".pose.txt"))[:3]).max()
-                    for i, n in enumerate(s.names)))
+    raw = float(max(np.abs(s.world_from_cam_raw[i] - np.loadtxt(kitchen / n.replace(".color.png", ".pose.txt"))[:3])
+                    .max() for i, n in enumerate(s.names)))
     results.update(redkitchen_apr_max_abs_diff=diff, redkitchen_raw_max_abs_diff=raw)
     t0 = time.perf_counter()
     f = load_frames(s, "all", (240, 320))

@@ -43,7 +43,7 @@ def offset_losses(model, renderer, frames, n_frames: int, n_dirs: int, render_sc
     """Mean (over frames and directions) of each loss at each offset, per exposure condition."""
     g = torch.Generator().manual_seed(seed)
     idx = torch.linspace(0, len(frames) - 1, n_frames).round().long()
-    images, gt = frames.images[idx], frames.world_from_cam[idx]
+    images, gt = frames.images[idx], frames.world_from_cam_apr[idx]
     k, hw = frames.intrinsics[idx], frames.hw
     out: dict = {"trans_m": list(TRANS_M), "rot_deg": list(ROT_DEG), "n_frames": n_frames, "n_dirs": n_dirs}
     for ename, (gain, gamma) in EXPOSURES.items():

@@ -30,16 +30,19 @@ import numpy as np
 import torch
 
 from bench._report import ROOT, machine, write_section
+from dfnet.config import preset
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.nerf import evaluate_nerf, psnr, render_frames
 from dfnet.geometry import compose, pivot_update, pose_errors, se3_exp
 from dfnet.models.nerfh import load_nerf
-from dfnet.training.nerf import preset, train_nerf
+from dfnet.runs import load_run
+from dfnet.training.nerf import train_nerf
+from dfnet.training.nerf_config import PRESETS
 
 
 def subset(f: Frames, idx: list[int]) -> Frames:
-    return Frames(tuple(f.names[i] for i in idx), f.indices[idx], f.images[idx], f.world_from_cam[idx],
+    return Frames(tuple(f.names[i] for i in idx), f.indices[idx], f.images[idx], f.world_from_cam_apr[idx],
                   f.intrinsics[idx], f.histograms[idx], f.hw, f.split)
 
 
@@ -98,7 +101,7 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot
     axis = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     tdir = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     delta = se3_exp(torch.cat([axis * math.radians(5.0), torch.zeros(n, 3)], -1))
-    gt = f.world_from_cam
+    gt = f.world_from_cam_apr
     start = compose(gt, delta)  # camera-frame rotation about the centre, then a 10 cm shift of the centre
     start[:, :, 3] = gt[:, :, 3] + tdir * 0.10
     t0, r0 = pose_errors(start, gt)
@@ -135,7 +138,7 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot
 
 
 def _budget(run: Path) -> str:
-    cfg = json.loads((run / "config.json").read_text())["config"]
+    cfg = load_run(run, "nerf").config
     return f"{cfg['steps']} steps" if cfg.get("steps") else f"{cfg['minutes']:g} min"
 
 
@@ -171,10 +174,10 @@ def main() -> None:
     load = os.getloadavg()[0]
     res: dict = {"machine": machine(), "threads": torch.get_num_threads(), "load_at_start": load,
                  "minutes": a.minutes}
-    base = preset("synthetic")
+    base = preset(PRESETS, "synthetic")
     fields = {}
     for name, cfg, frames in [("grid", base, test),
-                              ("mlp", preset("synthetic", field="mlp"),
+                              ("mlp", preset(PRESETS, "synthetic", field="mlp"),
                                subset(test, torch.linspace(0, len(test) - 1, a.mlp_test_frames).long().tolist()))]:
         run = a.work / f"field-{name}"
         t0 = time.perf_counter()
@@ -196,7 +199,7 @@ def main() -> None:
             run = a.work / "field-grid"
         else:
             run = a.work / f"appearance-{kind}"
-            train_nerf(scene_dir, run, preset("synthetic", appearance=kind, minutes=am), progress=False)
+            train_nerf(scene_dir, run, preset(PRESETS, "synthetic", appearance=kind, minutes=am), progress=False)
         ev = evaluate_nerf(run, "test", frames=test)
         per = ev["psnr_per_frame"]
         inside = [p for i, p in enumerate(per) if i not in idx_out]

@@ -58,11 +58,12 @@ def main() -> None:
     data = split_view(SAMPLE, args.work / "data")
     nerf = args.work / "nerf"
     if not (nerf / "model.pt").is_file():
-        from dfnet.training.nerf import preset as nerf_preset
+        from dfnet.config import preset
         from dfnet.training.nerf import train_nerf
+        from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
         log(f"training NeRF-H on the 25 even frames for {args.nerf_steps} steps")
-        train_nerf(data, nerf, nerf_preset("synthetic", minutes=None, steps=args.nerf_steps),
+        train_nerf(data, nerf, preset(NERF_PRESETS, "synthetic", steps=args.nerf_steps),
                    resume=(nerf / "checkpoint.pt").is_file())
     work = args.work / f"{args.minutes:g}min"
     common = dict(budget_clock="process", val_fraction=0.1, rvs_every=20)

@@ -193,3 +193,22 @@ def write_transforms(root: Path, n: int = 4, hw=(12, 16), per_frame: bool = Fals
     root.mkdir(parents=True, exist_ok=True)
     (root / "transforms.json").write_text(json.dumps(meta))
     return poses
+
+
+def write_cambridge(root: Path, counts=(3, 2), hw=(12, 16), images: bool = True, seed: int = 11) -> np.ndarray:
+    """Cambridge Landmarks pose lists (``dataset_train.txt`` / ``dataset_test.txt``: name, camera centre,
+    world-to-camera quaternion) and optionally the images. Returns the camera-to-world poses, train then test."""
+    poses = random_poses(sum(counts), seed, spread=20.0)
+    k = 0
+    for split, c in zip(("train", "test"), counts, strict=True):
+        lines = ["Visual Landmark Dataset V1", "ImageFile, Camera Position [X Y Z W P Q R]", ""]
+        for j in range(c):
+            name = f"seq{k % 2 + 1}/frame{j + 1:05d}.png"
+            q = quat_from_matrix(poses[k][:, :3].T)
+            lines.append(f"{name} " + " ".join(f"{v:.9f}" for v in (*poses[k][:, 3], *q)))
+            if images:
+                write_image(root / name, hw, seed=k)
+            k += 1
+        root.mkdir(parents=True, exist_ok=True)
+        (root / f"dataset_{split}.txt").write_text("\n".join(lines) + "\n")
+    return poses

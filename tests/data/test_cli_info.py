@@ -32,7 +32,7 @@ def test_info_fixture_values(tmp_path, capsys):
     s = load_scene(tmp_path)
     import numpy as np
 
-    c = s.world_from_cam[:, :, 3]
+    c = s.world_from_cam_raw[:, :, 3]
     test, train = c[s.split("test")], c[s.split("train")]
     want = np.linalg.norm(train - test[0], axis=1).min()
     assert info["test_to_train_median_m"] == pytest.approx(want)

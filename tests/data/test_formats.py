@@ -36,8 +36,8 @@ def test_cambridge_pose_lists(scene, counts):
     assert s.names[i] == f[0]
     v = np.asarray(f[1:], float)
     r_cw = _rodrigues_from_quaternion(v[3:])
-    np.testing.assert_allclose(s.world_from_cam[i, :, 3], v[:3], atol=1e-12)
-    np.testing.assert_allclose(s.world_from_cam[i, :, :3], r_cw.T, atol=1e-9)
+    np.testing.assert_allclose(s.world_from_cam_raw[i, :, 3], v[:3], atol=1e-12)
+    np.testing.assert_allclose(s.world_from_cam_raw[i, :, :3], r_cw.T, atol=1e-9)
     np.testing.assert_allclose(s.intrinsics[i], [1674.0, 1674.0, 960.0, 540.0])
 
 
@@ -48,7 +48,7 @@ def test_dsac_layout(tmp_path):
     assert {k: len(v) for k, v in s.splits.items()} == {"train": 3, "test": 2, "all": 5}
     np.testing.assert_allclose(s.intrinsics[s.names.index("test/rgb/seq2_frame00000.png")], [33.0, 33.0, 8.0, 6.0])
     name = "train/rgb/seq1_frame00000.png"
-    np.testing.assert_allclose(s.world_from_cam[s.names.index(name)], poses[0], atol=1e-8)
+    np.testing.assert_allclose(s.world_from_cam_raw[s.names.index(name)], poses[0], atol=1e-8)
     (tmp_path / "train" / "calibration").rename(tmp_path / "x")
     s = load_scene(tmp_path)
     np.testing.assert_allclose(s.intrinsics[0], [744 * 12 / 480, 744 * 12 / 480, 8, 6])
@@ -64,7 +64,7 @@ def test_fox_skip_missing():
 
     frames = {f["file_path"]: f for f in json.loads((FOX / "transforms.json").read_text())["frames"]}
     gl = np.asarray(frames[s.names[3]]["transform_matrix"])[:3]
-    np.testing.assert_allclose(s.world_from_cam[3], gl @ np.diag([1, -1, -1, 1]), atol=1e-12)
+    np.testing.assert_allclose(s.world_from_cam_raw[3], gl @ np.diag([1, -1, -1, 1]), atol=1e-12)
 
 
 @pytest.mark.parametrize("per_frame", [False, True])
@@ -72,7 +72,7 @@ def test_transforms_json(tmp_path, per_frame):
     poses = write_transforms(tmp_path, per_frame=per_frame)
     s = load_scene(tmp_path)
     assert detect_format(tmp_path) == "nerfstudio"
-    np.testing.assert_allclose(s.world_from_cam, poses, atol=1e-12)
+    np.testing.assert_allclose(s.world_from_cam_raw, poses, atol=1e-12)
     if per_frame:
         np.testing.assert_allclose(s.intrinsics[2], [12.0, 13.0, 8.0, 6.0])
         assert s.distortion is None
@@ -88,7 +88,7 @@ def test_colmap(tmp_path, binary):
     s = load_scene(tmp_path)
     assert s.format == "colmap" and len(s) == 5
     assert s.names[0] == "images/img000.png"
-    np.testing.assert_allclose(s.world_from_cam, poses, atol=1e-9)
+    np.testing.assert_allclose(s.world_from_cam_raw, poses, atol=1e-9)
     np.testing.assert_allclose(s.intrinsics[0], [20.0, 21.0, 8.0, 6.0])
     np.testing.assert_allclose(s.intrinsics[1], [19.0, 19.0, 8.5, 6.5])
     np.testing.assert_allclose(s.intrinsics[3], [17.0, 17.0, 8.0, 6.0])
@@ -103,7 +103,7 @@ def test_colmap(tmp_path, binary):
 def test_colmap_text_equals_binary(tmp_path):
     a = load_scene(_m(tmp_path / "t", False))
     b = load_scene(_m(tmp_path / "b", True))
-    np.testing.assert_allclose(a.world_from_cam, b.world_from_cam, atol=1e-12)
+    np.testing.assert_allclose(a.world_from_cam_raw, b.world_from_cam_raw, atol=1e-12)
     np.testing.assert_allclose(a.points, b.points)
 
 
@@ -116,7 +116,7 @@ def test_llff(tmp_path):
     poses = write_llff(tmp_path)
     s = load_scene(tmp_path)
     assert s.format == "llff" and len(s) == 4
-    np.testing.assert_allclose(s.world_from_cam, poses, atol=1e-12)
+    np.testing.assert_allclose(s.world_from_cam_raw, poses, atol=1e-12)
     np.testing.assert_allclose(s.intrinsics[0], [20.0, 20.0, 8.0, 6.0])
     # bounds 1..5 m: near = 0.5 * 1st percentile, far = 1.1 * 99th percentile of the (near, far) samples
     n = s.normalization

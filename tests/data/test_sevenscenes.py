@@ -45,7 +45,7 @@ def test_fixture_splits_skip_and_intrinsics(tmp_path):
     assert len(s) == 7  # union of the selected frames
     np.testing.assert_allclose(s.intrinsics, np.tile([20.0, 21.0, 8.0, 6.0], (7, 1)))
     i = s.names.index("seq-02/frame-000003.color.png")
-    np.testing.assert_allclose(s.world_from_cam[i], poses[5 + 3], atol=1e-8)
+    np.testing.assert_allclose(s.world_from_cam_raw[i], poses[5 + 3], atol=1e-8)
     assert s.sequence[i] == "seq-02"
 
 
@@ -64,7 +64,7 @@ def test_load_frames(tmp_path):
     assert f.images.shape == (3, 3, 12, 16) and f.images.dtype == torch.float32
     assert float(f.images.min()) >= 0 and float(f.images.max()) <= 1
     torch.testing.assert_close(f.intrinsics[0], torch.tensor([15.0, 15.0, 8.0, 6.0]))
-    torch.testing.assert_close(f.world_from_cam, torch.as_tensor(s.poses("train", "apr"), dtype=torch.float32))
+    torch.testing.assert_close(f.world_from_cam_apr, torch.as_tensor(s.poses("train", "apr"), dtype=torch.float32))
     torch.testing.assert_close(f.histograms.sum(1), torch.ones(3))
     assert f.hw == (12, 16) and f.names == tuple(s.names[i] for i in s.split("train"))
     # area interpolation: a 2x2 box mean of the full-size image

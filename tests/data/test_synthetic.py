@@ -325,7 +325,7 @@ def test_loader_reads_the_scene(scene: Path):
     assert {k: len(v) for k, v in s.splits.items() if k != "all"} == {"train": 24, "test": 12, "unlabeled": 8}
     np.testing.assert_allclose(s.intrinsics, np.tile([585 * 40 / 640, 585 * 40 / 640, 20, 15], (44, 1)))
     i = int(s.split("test")[0])
-    np.testing.assert_allclose(s.world_from_cam[i], np.loadtxt(scene / f"{s.names[i][:-10]}.pose.txt")[:3])
+    np.testing.assert_allclose(s.world_from_cam_raw[i], np.loadtxt(scene / f"{s.names[i][:-10]}.pose.txt")[:3])
 
 
 def test_cli_make_scene(tmp_path: Path, capsys):

@@ -109,7 +109,7 @@ def test_dataset_folder_as_ground_truth(tmp_path, capsys):
     data = make_floor_scene(tmp_path / "scene", n_train=3, n_test=5)
     scene = load_scene(data)
     idx = scene.split("test")
-    gt = np.asarray(scene.world_from_cam)[idx]
+    gt = np.asarray(scene.world_from_cam_raw)[idx]
     pred = noisy(gt, seed=8)
     names = [scene.names[i] for i in idx]
     write_poses(tmp_path / "pred.txt", pred[::-1], "ace", [n.replace("/", "-") for n in names][::-1])
@@ -125,3 +125,30 @@ def test_dataset_folder_as_ground_truth(tmp_path, capsys):
     # the train split has other frames: every one of them is reported missing
     assert main(args[:-3] + ["--split", "train"]) == 2
     assert "3 ground-truth frame(s) have no prediction" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("layout", ["cambridge", "dsacstar"])
+def test_eval_poses_and_eval_agree_on_a_cambridge_scene(layout, tmp_path, capsys):
+    """Both commands take the outdoor thresholds from ``Scene.outdoor``, whichever layout Cambridge comes in."""
+    from dfnet.data.loading import load_scene
+    from dfnet.training.dfnet import train_dfnet
+    from dfnet.training.dfnet_config import DfnetConfig
+    from tests.data._fixtures import write_cambridge, write_dsac
+
+    data = tmp_path / layout
+    (write_cambridge if layout == "cambridge" else write_dsac)(data, counts=(6, 4))
+    assert load_scene(data).format == layout and load_scene(data).outdoor
+    cfg = DfnetConfig().override(width_mult=0.0625, adapt_channels=4, feature_channels=4, weights="random",
+                                 input_hw=(32, 48), triplet="none", rvs=False, render_pairs=False, epochs=1,
+                                 batch_size=2, val_fraction=0.2)
+    run = train_dfnet(data, None, tmp_path / "run", cfg, progress=False)
+    capsys.readouterr()
+    assert main(["eval", str(run), "--json"]) == 0
+    out = capsys.readouterr().out
+    by_eval = json.loads(out[out.index("{"):])
+    assert main(["eval-poses", "--pred", str(run / "predictions-test.txt"), "--gt", str(data), "--gt-format",
+                 "scene", "--json"]) == 0
+    by_eval_poses = json.loads(capsys.readouterr().out)
+    assert {"0.25m_2deg", "0.5m_5deg", "5m_10deg"} <= set(by_eval["acc"])
+    assert by_eval_poses["acc"] == pytest.approx(by_eval["acc"]) and by_eval_poses["n"] == by_eval["n"] == 4
+    assert by_eval_poses["median_t_m"] == pytest.approx(by_eval["median_t_m"], abs=1e-5)

@@ -19,7 +19,7 @@ def test_world_to_camera_quaternions_equal_cambridges_own(tmp_path):
     scene = load_scene(SHOP, skip_missing=True)
     idx = scene.split("test")
     names = [scene.names[i] for i in idx]
-    out = write_poses(tmp_path / "shop.mapfree", scene.world_from_cam[idx], "mapfree", names)
+    out = write_poses(tmp_path / "shop.mapfree", scene.world_from_cam_raw[idx], "mapfree", names)
     rows = (ln.split() for ln in out.read_text().splitlines())
     ours = {tok[0]: np.array([float(x) for x in tok[1:8]]) for tok in rows}
     back = read_poses(out, "mapfree").world_from_cam
@@ -33,6 +33,6 @@ def test_world_to_camera_quaternions_equal_cambridges_own(tmp_path):
         world_to_cam_r = back[names.index(name), :, :3].T
         np.testing.assert_allclose(ours[name][4:], -world_to_cam_r @ [x, y, z], atol=1e-5)
     # and the file evaluates to zero error against the dataset's poses in the 12col form
-    gt = write_poses(tmp_path / "shop.txt", scene.world_from_cam[idx], "12col", names)
+    gt = write_poses(tmp_path / "shop.txt", scene.world_from_cam_raw[idx], "12col", names)
     got = evaluate_pose_files(out, gt, "mapfree", "12col")
     assert got["median_t_m"] < 1e-9 and got["median_r_deg"] < 1e-5 and got["n"] == 103

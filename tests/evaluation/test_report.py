@@ -1,6 +1,7 @@
 import base64
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,16 +10,33 @@ from dfnet.cli.main import main
 from dfnet.evaluation.compare import evaluate_pose_files
 from dfnet.evaluation.posefiles import write_poses
 from dfnet.evaluation.report import figure_count, run_label, write_report
+from dfnet.runs import DfnetRun, FinetuneRun, NerfRun, write_run
+from dfnet.training.dfnet_config import DfnetConfig
+from dfnet.training.finetune_config import FinetuneConfig
+from dfnet.training.nerf_config import NerfTrainConfig
 from tests.evaluation.test_plots import circle_poses
 
 NAMES = [f"seq-02/frame-{i:06d}.color.png" for i in range(20)]
+
+
+def _record(path, stage, options, label=None):
+    """The record of a run folder of ``stage`` trained with ``options`` (on a dataset that is not there)."""
+    data = Path("/nonexistent")
+    if stage == "nerf":
+        return NerfRun(path=path, config=NerfTrainConfig(**options).to_dict(), data=data, hw=(6, 8), label=label)
+    dfnet = DfnetRun(path=path, config=DfnetConfig(**options if stage == "dfnet" else {}).to_dict(), data=data,
+                     label=label)
+    if stage == "dfnet":
+        return dfnet
+    return FinetuneRun(path=path, config=FinetuneConfig(render_scale=0.25, **options).to_dict(), data=data,
+                       nerf=data / "nerf", dfnet_run=path, source=dfnet, protocol="clean", input_hw=(6, 8), label=label)
 
 
 def fake_run(root, name, stage, noise, config=None, seed=0):
     """A run folder as `dfnet eval` leaves it: config.json, eval-test.json, predictions-test.txt (+ gt-test.txt)."""
     run = root / name
     run.mkdir()
-    (run / "config.json").write_text(json.dumps({"stage": stage, "config": config or {}, "data": "/nonexistent"}))
+    write_run(_record(run, stage, config or {}))
     gt = circle_poses()
     pred = gt.copy()
     pred[:, :, 3] += np.random.default_rng(seed).normal(scale=noise, size=(20, 3))
@@ -30,10 +48,10 @@ def fake_run(root, name, stage, noise, config=None, seed=0):
 
 
 def test_labels_from_config(tmp_path):
-    assert run_label({"stage": "dfnet", "config": {"render_pairs": False, "rvs": False}}, tmp_path) == \
+    assert run_label(_record(tmp_path, "dfnet", {"render_pairs": False, "rvs": False})) == \
         "PoseNet-style baseline"
-    assert run_label({"stage": "finetune", "config": {}}, tmp_path) == "DFNet_dm"
-    assert run_label({"stage": "dfnet", "label": "mine"}, tmp_path) == "mine"
+    assert run_label(_record(tmp_path, "finetune", {})) == "DFNet_dm"
+    assert run_label(_record(tmp_path, "dfnet", {}, label="mine")) == "mine"
 
 
 def test_report_from_fake_runs(tmp_path):

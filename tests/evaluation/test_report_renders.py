@@ -1,7 +1,5 @@
 """The model-based report figures from tiny real run folders (random-weight NeRF-H and DFNet on a floor scene)."""
 
-import json
-
 import torch
 
 from dfnet.checkpoint import save_checkpoint
@@ -10,6 +8,9 @@ from dfnet.evaluation.report import write_report
 from dfnet.evaluation.report_renders import RenderFigureConfig
 from dfnet.models.dfnet import DFNetArch, build_dfnet, model_payload
 from dfnet.models.nerfh import build_field, load_nerf
+from dfnet.runs import DfnetRun, NerfRun, write_run
+from dfnet.training.dfnet_config import DfnetConfig
+from dfnet.training.nerf_config import NerfTrainConfig
 from tests.training.dfnet_fakes import HW, make_floor_scene
 
 
@@ -24,16 +25,14 @@ def make_runs(tmp_path):
     torch.manual_seed(0)
     save_checkpoint(nerf / "model.pt", {"field_spec": spec, "model": build_field(spec).state_dict()})
     norm.save(nerf / "normalization.json")
-    (nerf / "config.json").write_text(json.dumps({"stage": "nerf", "config": {"render_hw": list(HW)},
-                                                  "data": str(data)}))
+    write_run(NerfRun(path=nerf, config=NerfTrainConfig(size_hw=HW).to_dict(), data=data, hw=HW))
     dfnet = tmp_path / "dfnet"
     dfnet.mkdir()
     arch = DFNetArch(width_mult=0.125, adapt_channels=4, feature_channels=8)
     save_checkpoint(dfnet / "model.pt", model_payload(build_dfnet(arch)))
     norm.save(dfnet / "normalization.json")
-    (dfnet / "config.json").write_text(json.dumps({"stage": "dfnet", "data": str(data), "nerf": str(nerf),
-                                                   "config": {"input_hw": list(HW), "rvs_trans": 0.1,
-                                                              "rvs_rot_deg": 5.0, "rvs_d_max": 0.1}}))
+    cfg = DfnetConfig(input_hw=HW, rvs_trans=0.1, rvs_rot_deg=5.0, rvs_d_max=0.1)
+    write_run(DfnetRun(path=dfnet, config=cfg.to_dict(), data=data, nerf=nerf))
     return nerf, dfnet
 
 

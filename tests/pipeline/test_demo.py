@@ -1,14 +1,44 @@
 """The `--quick` demo end to end (the whole pipeline at toy size), then a rerun that resumes from state.json."""
 
+import contextlib
+import io
 import json
+import os
+import stat
+
+import pytest
 
 from dfnet.cli.main import main
 
 
-def test_quick_demo_runs_every_stage_and_resumes(tmp_path, capsys):
-    out = tmp_path / "demo"
-    assert main(["demo", "--out", str(out), "--quick", "--no-progress"]) == 0
-    printed = capsys.readouterr().out
+@pytest.fixture(scope="module")
+def quick_demo(tmp_path_factory):
+    """One `--quick` demo run, under umask 022 (a shared machine's usual one): its folder, exit code, stdout."""
+    out = tmp_path_factory.mktemp("quick") / "demo"
+    old = os.umask(0o022)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()) as printed:
+            code = main(["demo", "--out", str(out), "--quick", "--no-progress"])
+    finally:
+        os.umask(old)
+    return out, code, printed.getvalue()
+
+
+def test_quick_demo_output_is_readable_by_others_under_umask_022(quick_demo):
+    out, code, _ = quick_demo
+    assert code == 0
+    private = []
+    for p in [out, *sorted(out.rglob("*"))]:
+        mode = stat.S_IMODE(p.lstat().st_mode)
+        needed = stat.S_IROTH | (stat.S_IXOTH if p.is_dir() else 0)
+        if mode & needed != needed:
+            private.append(f"{p.relative_to(out.parent)} ({oct(mode)})")
+    assert not private, "not readable by others:\n  " + "\n  ".join(private)
+
+
+def test_quick_demo_runs_every_stage_and_resumes(quick_demo, capsys):
+    out, code, printed = quick_demo
+    assert code == 0
     state = json.loads((out / "state.json").read_text())
     assert [k for k, v in state.items() if v["status"] == "done"] == [
         "scene", "nerf", "apr", "dfnet_dm", "eval", "report"]
@@ -18,6 +48,8 @@ def test_quick_demo_runs_every_stage_and_resumes(tmp_path, capsys):
         assert m["n"] == 16 and m["median_t_m"] >= 0 and 0 <= m["median_r_deg"] <= 180
     for name in ("report.md", "report.html"):
         assert (out / "report" / name).stat().st_size > 1000
+    assert "| nearest-training-camera oracle |" in (out / "report" / "report.md").read_text()
+    assert all(v["cpu_seconds"] >= 0 for v in state.values())
     assert "baseline" in printed and "report:" in printed
     # a second run finds every stage done and only prints the summary again
     assert main(["demo", "--out", str(out), "--quick", "--no-progress"]) == 0

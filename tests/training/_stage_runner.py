@@ -19,9 +19,10 @@ ADAM = torch.optim.Adam
 
 
 def nerf_config(overrides: dict):
-    from dfnet.training.nerf import preset
+    from dfnet.config import preset
+    from dfnet.training.nerf_config import PRESETS
 
-    cfg = preset("synthetic", size_hw=(6, 8), rays_per_step=64, lr=1e-2, lr_final=1e-3, minutes=None)
+    cfg = preset(PRESETS, "synthetic", size_hw=(6, 8), rays_per_step=64, lr=1e-2, lr_final=1e-3, minutes=None)
     cfg = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, resolutions=(8, 16), proposal_resolution=8,
                                                             n_proposal=12, n_samples=6))
     return dataclasses.replace(cfg, **overrides)
@@ -30,9 +31,9 @@ def nerf_config(overrides: dict):
 def dfnet_config(overrides: dict):
     from dfnet.training.dfnet import DfnetConfig
 
-    cfg = DfnetConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=(32, 48),
-                           render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=1, epochs=2,
-                           batch_size=2, val_fraction=0.2, render_batch=16)
+    cfg = DfnetConfig().override(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random",
+                                 input_hw=(32, 48), render_hw=(16, 24), triplet_distance="paper", lr=1e-3,
+                                 rvs_every=1, epochs=2, batch_size=2, val_fraction=0.2, render_batch=16)
     return dataclasses.replace(cfg, **overrides)
 
 

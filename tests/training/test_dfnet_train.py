@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-import dfnet.training.dfnet as apr_mod
+import dfnet.training.loop as stage_loop
 from dfnet.checkpoint import load_checkpoint
 from dfnet.errors import ConfigError
 from dfnet.evaluation.run_eval import evaluate_run, predict_split
@@ -15,9 +15,9 @@ from dfnet.models.dfnet import load_dfnet
 from dfnet.training.dfnet import DfnetConfig, train_dfnet
 from tests.training.dfnet_fakes import HW, FloorRenderer, make_floor_scene
 
-TINY = DfnetConfig(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=HW,
-                        render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=2, epochs=2,
-                        val_fraction=0.15, render_batch=16)
+TINY = DfnetConfig().override(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=HW,
+                              render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=2, epochs=2,
+                              val_fraction=0.15, render_batch=16)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -93,7 +93,7 @@ def test_interrupt_mid_epoch_then_resume(scene, tmp_path, monkeypatch):
             return None
 
     straight = train_dfnet(scene, None, tmp_path / "a", TINY, renderer=FloorRenderer(), progress=False)
-    monkeypatch.setattr(apr_mod, "StopRequest", StopAfter)
+    monkeypatch.setattr(stage_loop, "StopRequest", StopAfter)  # the stop signal of every stage's loop
     cut = train_dfnet(scene, None, tmp_path / "b", TINY, renderer=FloorRenderer(), progress=False)
     ck = load_checkpoint(cut / "checkpoint.pt")
     assert (ck["loop"]["epoch"], ck["loop"]["batch"]) == (1, 1)  # the 5th check is in epoch 1

@@ -15,9 +15,10 @@ from dfnet.cli.main import main
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError
 from dfnet.models.dfnet import load_dfnet, model_payload
+from dfnet.runs import DfnetRun, load_run, write_run
+from dfnet.training.dfnet_config import DfnetConfig
 from dfnet.training.finetune import finetune
 from dfnet.training.finetune_config import PRESETS, FinetuneConfig
-from dfnet.training.runstate import read_run_config, write_run_config
 from tests.training.dm_fakes import PlaneRenderer, look_down
 from tests.training.test_finetune_step import _tiny_dfnet
 
@@ -55,8 +56,8 @@ def runs(tmp_path, monkeypatch):
     Normalization.identity().save(dfnet_run / "normalization.json")
     nerf_run = tmp_path / "nerf"
     nerf_run.mkdir()
-    write_run_config(dfnet_run, "dfnet", {"input_hw": list(HW), "render_hw": [16, 16]}, data=str(data),
-                     nerf_run=str(nerf_run))
+    write_run(DfnetRun(path=dfnet_run, config=DfnetConfig(input_hw=HW, render_hw=(16, 16)).to_dict(), data=data,
+                       nerf=nerf_run))
     monkeypatch.setattr(nerfh, "load_nerf", lambda run, device: PlaneRenderer(), raising=False)
     return data, dfnet_run, nerf_run
 
@@ -66,9 +67,11 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     out = tmp_path / "dm"
     cfg = dataclasses.replace(PRESETS["quick"], minutes=None, epochs=1, lr=1e-4)
     assert finetune(dfnet_run, nerf_run, data, out, cfg) == out
-    saved = read_run_config(out, "finetune")
-    assert saved["protocol"] == "clean" and saved["config"]["render_scale"] == 0.5
-    assert saved["unlabeled"]["split"] == "unlabeled" and saved["input_hw"] == list(HW)
+    saved = load_run(out, "finetune")
+    assert saved.protocol == "clean" and saved.config["render_scale"] == 0.5
+    assert saved.unlabeled["split"] == "unlabeled" and saved.input_hw == HW
+    assert set(json.loads((out / "config.json").read_text())) == {  # one key for the NeRF-H run: 'nerf'
+        "stage", "config", "data", "nerf", "dfnet_run", "dfnet", "protocol", "unlabeled", "input_hw"}
     metrics = json.loads((out / "metrics.json").read_text())
     # 5 unlabeled frames: positions 0 and 4 held out, 3 trained on; one epoch = 3 steps
     assert metrics["steps"] == 3 and metrics["unlabeled"]["n_holdout"] == 2
@@ -113,7 +116,7 @@ def test_paper_protocol_subsamples_the_test_split(runs, tmp_path):
     data, dfnet_run, nerf_run = runs
     out = finetune(dfnet_run, nerf_run, data, tmp_path / "dm-paper",
                    FinetuneConfig(protocol="paper", paper_skip=2, epochs=1, holdout_every=2))
-    u = read_run_config(out)["unlabeled"]
+    u = load_run(out).unlabeled
     # test frames 0, 2, 4 (every 2nd); positions 0 and 2 held out
     assert u["protocol"] == "paper" and u["split"] == "test" and u["n_train"] == 1 and u["n_holdout"] == 2
     assert json.loads((out / "metrics.json").read_text())["protocol"] == "paper"

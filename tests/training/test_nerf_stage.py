@@ -8,10 +8,11 @@ import torch
 
 from dfnet.checkpoint import load_checkpoint
 from dfnet.cli.main import main
+from dfnet.config import preset
 from dfnet.data.synthetic import make_scene
 from dfnet.evaluation.nerf import evaluate_nerf, ssim
 from dfnet.models.nerfh import load_nerf
-from dfnet.training.nerf import preset, train_nerf
+from dfnet.training.nerf import PRESETS, train_nerf
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +22,7 @@ def scene(tmp_path_factory):
 
 
 def _cfg(**kw):
-    cfg = preset("synthetic", size_hw=(6, 8), rays_per_step=64, checkpoint_seconds=1e9, lr=1e-2,
+    cfg = preset(PRESETS, "synthetic", size_hw=(6, 8), rays_per_step=64, checkpoint_seconds=1e9, lr=1e-2,
                  lr_final=1e-2, **kw)  # a constant rate: the schedule of a 3-step run differs from a 6-step one
     return dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, resolutions=(8, 16), proposal_resolution=8,
                                                              n_proposal=12, n_samples=6))
@@ -82,7 +83,7 @@ def test_grid_box_from_depth_is_inside_frustum_box_and_holds_cameras(scene):
     s = load_scene(scene)
     f = load_frames(s, "train", (6, 8))
     box, fr = scene_box(s, f, s.normalization).double(), frustum_box(f, s.normalization)
-    centres = s.normalization.nerf_from_apr(f.world_from_cam.double())[:, :, 3]
+    centres = s.normalization.nerf_from_apr(f.world_from_cam_apr.double())[:, :, 3]
     assert torch.all(box[0] >= fr[0] - 1e-5) and torch.all(box[1] <= fr[1] + 1e-5)
     assert torch.all(centres >= box[0]) and torch.all(centres <= box[1])
     assert (box[1] - box[0]).prod() < (fr[1] - fr[0]).prod()  # the depth maps tighten it

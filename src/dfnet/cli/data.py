@@ -5,9 +5,8 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
-from dfnet.cli.args import arg
+from dfnet.cli.args import Choices, arg
 from dfnet.cli.main import Command
 
 
@@ -27,7 +26,7 @@ class PosesOptions:
     path: Path = arg(help="dataset folder (any supported format)", positional=True)
     out: Path = arg(help="output text file: image path then 12 numbers per line")
     split: str = arg("all", help="split name (every format has 'all')")
-    frame: Literal["raw", "apr", "nerf"] = arg("raw", help="pose frame to write")
+    frame: str = arg("raw", help="pose frame to write", choices=Choices("dfnet.data.normalization:Frame"))
     dfnet_setup: Path | None = arg(None, help="folder with DFNet's pose_avg_stats.txt and world_setup.json")
     skip_missing: bool = arg(False, help="drop frames whose image file is missing (with a warning)")
     format: str | None = arg(None, help="force a parser")

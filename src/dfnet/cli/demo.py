@@ -20,12 +20,14 @@ class DemoOptions:
 def run(o: DemoOptions) -> int:
     import time
 
+    from dfnet.config import preset
     from dfnet.pipeline.demo import DEMO_PRESETS, run_demo, summary_table
 
     t0 = time.monotonic()
-    res = run_demo(o.out, DEMO_PRESETS["quick" if o.quick else "full"], device=o.device, progress=o.progress)
+    res = run_demo(o.out, preset(DEMO_PRESETS, "quick" if o.quick else "full"), device=o.device,
+                   progress=o.progress)
     print()
-    print(summary_table(res.results))
+    print(summary_table(res.results, res.oracle))
     print(f"\npipeline time {time.monotonic() - t0:.0f} s; report: {res.report} "
           f"(and {res.report.with_suffix('.html')})")
     return 0

@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
-from dfnet.cli.args import arg
+from dfnet.cli.args import Choices, arg
 from dfnet.cli.main import Command
+
+_CFG = "dfnet.training.dfnet_config:DfnetConfig"
 
 
 @dataclass(frozen=True)
@@ -16,54 +17,54 @@ class TrainOptions:
     data: Path = arg(help="dataset folder (any supported layout)", positional=True)
     out: Path = arg(help="output run folder")
     nerf: Path | None = arg(None, help="NeRF-H run to render pairs and RVS views with (not needed by the baseline)")
-    preset: Literal["auto", "7scenes", "cambridge", "synthetic", "synthetic-imagenet"] = arg(
+    preset: str = arg(
         "auto", help="starting settings: auto = synthetic for a 'dfnet make-scene' folder, cambridge for "
                      "Cambridge layouts, else 7scenes (then the flags below); synthetic-imagenet = synthetic "
-                     "with the exact VGG16 for ImageNet weights")
-    backbone: Literal["vgg16", "efficientnet_b0"] | None = arg(None, help="backbone network")
+                     "with the exact VGG16 for ImageNet weights",
+        choices=Choices("dfnet.training.dfnet_config:PRESETS", "auto"))
+    backbone: str | None = arg(None, help="backbone network", choices=Choices("dfnet.models.dfnet:BackboneName"))
     weights: str | None = arg(None, help="initial weights: imagenet, random or a local state-dict file")
-    triplet: Literal["mining", "plain", "mse", "none"] | None = arg(
-        None, help="feature loss: in-triplet mining (eq. 4-5), plain triplet (eq. 3), mse (collapse ablation), none")
-    triplet_distance: Literal["paper", "official"] | None = arg(None, help="triplet distance (dfnet.training.losses)")
+    triplet: str | None = arg(
+        None, help="feature loss: in-triplet mining (eq. 4-5), plain triplet (eq. 3), mse (collapse ablation), none",
+        choices=Choices(f"{_CFG}.triplet"))
+    triplet_distance: str | None = arg(None, help="triplet distance (dfnet.training.losses)",
+                                       choices=Choices(f"{_CFG}.triplet_distance"))
     rvs: bool | None = arg(None, help="random view synthesis")
     render_pairs: bool | None = arg(None, help="train on NeRF-H renders at the training poses too")
     minutes: float | None = arg(None, help="wall-clock budget in minutes, rendering included (across resumes)")
     epochs: int | None = arg(None, help="maximum epochs")
-    budget_clock: Literal["wall", "process"] | None = arg(
-        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)")
+    budget_clock: str | None = arg(
+        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)",
+        choices=Choices(f"{_CFG}.budget_clock"))
     batch_size: int | None = arg(None, help="frames per batch")
     lr: float | None = arg(None, help="Adam learning rate")
-    split_rule: Literal["files", "even-odd"] | None = arg(
-        None, help="train/test split: the dataset's split files, or even frames train / odd frames test")
+    split_rule: str | None = arg(
+        None, help="train/test split: the dataset's split files, even frames train / odd frames test, or llff "
+                   "(every 8th frame held out for test)", choices=Choices(f"{_CFG}.split_rule"))
     seed: int | None = arg(None, help="random seed")
     resume: bool = arg(False, help="continue the run in --out exactly from its checkpoint.pt")
+    force: bool = arg(False, help="overwrite the run already in --out (instead of refusing; see --resume)")
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
     progress: bool = arg(True, help="show a progress bar")
-
-
-def _auto_preset(data: Path) -> str:
-    from dfnet.data.loading import detect_format
-
-    if (data / "scene.json").is_file():
-        return "synthetic"
-    return "cambridge" if detect_format(data) in ("cambridge", "dsacstar") else "7scenes"
 
 
 def run_train(o: TrainOptions) -> int:
     import dataclasses
 
+    from dfnet.cli.args import chosen_preset
+    from dfnet.config import preset
     from dfnet.training.dfnet import train_dfnet
-    from dfnet.training.dfnet_config import preset
+    from dfnet.training.dfnet_config import PRESETS
 
-    name = _auto_preset(o.data) if o.preset == "auto" else o.preset
+    name = chosen_preset(PRESETS, o.preset, o.data, o.device)
     keys = ("backbone", "weights", "triplet", "triplet_distance", "rvs", "render_pairs", "epochs", "batch_size",
             "lr", "split_rule", "seed", "budget_clock")
-    cfg = preset(name, **{k: getattr(o, k) for k in keys if getattr(o, k) is not None})
+    cfg = preset(PRESETS, name, **{k: getattr(o, k) for k in keys})
     if o.minutes is not None:
         cfg = dataclasses.replace(cfg, minutes=o.minutes)
     elif o.epochs is not None:  # an explicit epoch budget replaces the preset's time budget
         cfg = dataclasses.replace(cfg, minutes=None)
-    out = train_dfnet(o.data, o.nerf, o.out, cfg, resume=o.resume, device=o.device,
+    out = train_dfnet(o.data, o.nerf, o.out, cfg, resume=o.resume, force=o.force, device=o.device,
                       progress=o.progress)
     m = json.loads((out / "metrics.json").read_text())
     print(f"{out}: preset {name}, stopped ({m['stop_reason']}) after {m['epochs']} epochs / {m['steps']} steps in "
@@ -78,8 +79,11 @@ class EvalOptions:
     split: str = arg("test", help="split of the run's dataset to evaluate")
     json: bool = arg(False, help="print the result as JSON")
     refine: int = arg(0, help="test-time refinement steps per image (direct feature matching against NeRF-H)")
-    refine_matching: Literal["feature", "photometric"] | None = arg(
-        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)")
+    refine_matching: str | None = arg(
+        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
+        choices=Choices("dfnet.localization.matching:MatchingKind"))
+    split_rule: str | None = arg(None, help="train/test split of the dataset (default: the run's own)",
+                                 choices=Choices("dfnet.data.splits:SplitRule"))
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
 
 
@@ -96,7 +100,7 @@ def format_result(run: Path, r: dict) -> str:
 def run_eval(o: EvalOptions) -> int:
     from dfnet.evaluation.run_eval import evaluate_run
 
-    r = evaluate_run(o.run, o.split, o.refine, o.refine_matching, device=o.device)
+    r = evaluate_run(o.run, o.split, o.refine, o.refine_matching, device=o.device, split_rule=o.split_rule)
     print(json.dumps(r, indent=2) if o.json else format_result(o.run, r))
     return 0
 

@@ -5,21 +5,21 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
-from dfnet.cli.args import arg
+from dfnet.cli.args import Choices, arg
 from dfnet.cli.main import Command
 
-Fmt = Literal["12col", "tum", "ace", "mapfree"]
-GtFmt = Literal["12col", "tum", "ace", "mapfree", "scene"]
+_FORMATS = Choices("dfnet.evaluation.posefiles:PoseFormat")
 
 
 @dataclass(frozen=True)
 class EvalPosesOptions:
     pred: Path = arg(help="predicted poses, one frame per line")
     gt: Path = arg(help="ground-truth poses (a pose file, or a dataset folder with --gt-format scene)")
-    format: Fmt = arg("12col", help="format of --pred (12col: name? + camera-to-world 3x4 row-major)")
-    gt_format: GtFmt | None = arg(None, help="format of --gt (default: same as --format); scene: a dataset folder")
+    format: str = arg("12col", help="format of --pred (12col: name? + camera-to-world 3x4 row-major)",
+                      choices=_FORMATS)
+    gt_format: str | None = arg(None, help="format of --gt (default: same as --format); scene: a dataset folder",
+                                choices=Choices("dfnet.evaluation.compare:GtFormat"))
     split: str = arg("test", help="split of the dataset used as ground truth with --gt-format scene")
     json: bool = arg(False, help="print the metrics as JSON (the keys of `dfnet eval`)")
     outdoor: bool = arg(False, help="add the outdoor thresholds (0.25m/2deg, 0.5m/5deg, 5m/10deg)")
@@ -48,13 +48,13 @@ class ExportPosesOptions:
     run: Path = arg(help="a DFNet or DFNet_dm run folder", positional=True)
     out: Path = arg(help="pose file to write")
     split: str = arg("test", help="dataset split to predict")
-    format: Fmt = arg("12col", help="output format (see `dfnet.evaluation.posefiles`)")
+    format: str = arg("12col", help="output format (see `dfnet.evaluation.posefiles`)", choices=_FORMATS)
     gt_out: Path | None = arg(None, help="also write the ground truth of the split in the same format here")
     refine: int = arg(0, help="test-time refinement steps per image")
 
 
 def run_export_poses(o: ExportPosesOptions) -> int:
-    from dfnet.evaluation.export import export_poses
+    from dfnet.evaluation.run_eval import export_poses
 
     paths = export_poses(o.run, o.out, split=o.split, format=o.format, gt_out=o.gt_out, refine=o.refine)
     for p in paths:

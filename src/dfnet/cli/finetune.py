@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
-from dfnet.cli.args import arg
+from dfnet.cli.args import Choices, arg
 from dfnet.cli.main import Command
+
+_CFG = "dfnet.training.finetune_config:FinetuneConfig"
 
 
 @dataclass(frozen=True)
@@ -19,32 +20,40 @@ class FinetuneOptions:
     unlabeled: str = arg(help="unlabeled images: DATA or DATA:SPLIT (clean: default split 'unlabeled'; "
                               "paper: the test split, every 5th / 2nd frame)")
     out: Path = arg(help="output run folder")
-    preset: Literal["cpu", "quick", "paper"] = arg("cpu", help="starting settings (then the flags below)")
-    matching: Literal["feature", "photometric"] | None = arg(None, help="feature (L_dm) or photometric (baseline)")
-    cosine: Literal["per_channel", "per_pixel"] | None = arg(None, help="cosine form of L_dm")
+    preset: str = arg("auto", help="starting settings (then the flags below); auto: cpu for a 'dfnet make-scene' "
+                                   "folder or without a GPU, else paper",
+                      choices=Choices("dfnet.training.finetune_config:PRESETS", "auto"))
+    matching: str | None = arg(None, help="feature (L_dm) or photometric (baseline)",
+                               choices=Choices(f"{_CFG}.matching"))
+    cosine: str | None = arg(None, help="cosine form of L_dm", choices=Choices(f"{_CFG}.cosine"))
     levels: tuple[int, ...] | None = arg(None, help="feature levels matched (0 finest, 1 middle, 2 coarse)")
-    protocol: Literal["clean", "paper"] | None = arg(None, help="where unlabeled images come from (default clean)")
+    protocol: str | None = arg(None, help="where unlabeled images come from (default clean)",
+                               choices=Choices(f"{_CFG}.protocol"))
+    split_rule: str | None = arg(None, help="train/test split of the unlabeled dataset (default: the DFNet run's)",
+                                 choices=Choices(f"{_CFG}.split_rule"))
     lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
     minutes: float | None = arg(None, help="training-time budget, minutes (counted across resumes)")
     epochs: int | None = arg(None, help="epoch budget (passes over the unlabeled frames)")
-    budget_clock: Literal["wall", "process"] | None = arg(
-        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)")
+    budget_clock: str | None = arg(
+        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)",
+        choices=Choices(f"{_CFG}.budget_clock"))
     resume: bool = arg(False, help="continue the run in --out from its checkpoint.pt")
+    force: bool = arg(False, help="overwrite the run already in --out (instead of refusing; see --resume)")
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
     progress: bool = arg(True, help="show a progress bar")
 
 
 def run_finetune(o: FinetuneOptions) -> int:
-    import dataclasses
-
+    from dfnet.cli.args import chosen_preset
+    from dfnet.config import preset
     from dfnet.training.finetune import finetune
     from dfnet.training.finetune_config import PRESETS, with_budget
+    from dfnet.training.unlabeled import parse_data_split
 
-    cfg = PRESETS[o.preset]
-    overrides = {k: getattr(o, k) for k in ("matching", "cosine", "levels", "protocol", "lr", "budget_clock")
-                 if getattr(o, k) is not None}
-    cfg = with_budget(dataclasses.replace(cfg, **overrides), o.minutes, o.epochs)
-    out = finetune(o.dfnet_run, o.nerf, o.unlabeled, o.out, cfg, resume=o.resume, device=o.device,
+    name = chosen_preset(PRESETS, o.preset, parse_data_split(o.unlabeled)[0], o.device)
+    keys = ("matching", "cosine", "levels", "protocol", "split_rule", "lr", "budget_clock")
+    cfg = with_budget(preset(PRESETS, name, **{k: getattr(o, k) for k in keys}), o.minutes, o.epochs)
+    out = finetune(o.dfnet_run, o.nerf, o.unlabeled, o.out, cfg, resume=o.resume, force=o.force, device=o.device,
                    progress=o.progress)
     metrics = json.loads((out / "metrics.json").read_text())
     print(f"{out}: {metrics['steps']} steps, protocol {metrics['protocol']}, held-out matching loss "
@@ -57,8 +66,9 @@ class LocalizeOptions:
     run: Path = arg(help="a DFNet or DFNet_dm run", positional=True)
     images: tuple[Path, ...] = arg(help="image files (PNG/JPEG), resized to the run's input size", positional=True)
     refine: int = arg(0, help="test-time refinement steps per image (direct matching against NeRF-H)")
-    refine_matching: Literal["feature", "photometric"] | None = arg(
-        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)")
+    refine_matching: str | None = arg(
+        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
+        choices=Choices("dfnet.localization.matching:MatchingKind"))
     json: bool = arg(False, help="print one JSON document instead of text")
     nerf: Path | None = arg(None, help="NeRF-H run (default: the one recorded in the run)")
     intrinsics: tuple[float, ...] | None = arg(None, help="fx fy cx cy in pixels of the given images "

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
-from dfnet.cli.args import arg
+from dfnet.cli.args import Choices, arg
 from dfnet.cli.main import Command
+
+_CFG = "dfnet.training.nerf_config:NerfTrainConfig"
 
 
 @dataclass(frozen=True)
@@ -17,14 +19,19 @@ class NerfTrainOptions:
     """Dataset folder."""
     out: Path = arg(help="run folder to write")
     """Run folder."""
-    preset: Literal["synthetic", "7scenes", "cambridge"] = arg("synthetic", help="named settings to start from")
+    preset: str = arg("auto", help="named settings to start from (auto: from the dataset and the device)",
+                      choices=Choices("dfnet.training.nerf_config:PRESETS", "auto"))
     """Preset."""
-    field: Literal["grid", "mlp"] | None = arg(None, help="field: fast 'grid' or the official 'mlp' (preset's)")
+    field: str | None = arg(None, help="field: fast 'grid' or the official 'mlp' (preset's)",
+                            choices=Choices(f"{_CFG}.field"))
     """Field kind."""
-    appearance: Literal["histogram", "frame", "none"] | None = arg(None, help="appearance conditioning")
+    appearance: str | None = arg(None, help="appearance conditioning", choices=Choices(f"{_CFG}.appearance"))
     """Appearance conditioning."""
-    mapping: Literal["auto", "lookup", "linear", "exposure", "match"] | None = arg(None, help="histogram mapping")
+    mapping: str | None = arg(None, help="histogram mapping", choices=Choices(f"{_CFG}.mapping"))
     """Histogram mapping."""
+    split_rule: str | None = arg(None, help="train/test split: the dataset's files, or a rule (llff: every 8th "
+                                            "frame held out)", choices=Choices(f"{_CFG}.split_rule"))
+    """Split rule."""
     minutes: float | None = arg(None, help="training time budget in minutes")
     """Time budget."""
     steps: int | None = arg(None, help="number of steps (wins over --minutes)")
@@ -35,6 +42,8 @@ class NerfTrainOptions:
     """Training resolution."""
     resume: bool = arg(False, help="continue the run in --out from its checkpoint")
     """Resume."""
+    force: bool = arg(False, help="overwrite the run already in --out (instead of refusing; see --resume)")
+    """Overwrite."""
     device: str | None = arg(None, help="torch device (default: CUDA when present)")
     """Device."""
 
@@ -42,16 +51,22 @@ class NerfTrainOptions:
 def run_train(o: NerfTrainOptions) -> int:
     from dataclasses import replace
 
-    from dfnet.training.nerf import preset, train_nerf
+    from dfnet.cli.args import chosen_preset
+    from dfnet.config import preset
+    from dfnet.training.nerf import train_nerf
+    from dfnet.training.nerf_config import PRESETS
 
     if o.size is not None and len(o.size) != 2:
         from dfnet.errors import ConfigError
 
         raise ConfigError(f"--size takes two numbers H W, got {list(o.size)}")
-    cfg = preset(o.preset, field=o.field, appearance=o.appearance, mapping=o.mapping, seed=o.seed, size_hw=o.size)
+    name = chosen_preset(PRESETS, o.preset, o.data, o.device)
+    logging.getLogger(__name__).info("dfnet nerf train: preset %s", name)
+    cfg = preset(PRESETS, name, field=o.field, appearance=o.appearance, mapping=o.mapping, seed=o.seed,
+                 size_hw=o.size, split_rule=o.split_rule)
     if o.steps is not None or o.minutes is not None:
         cfg = replace(cfg, steps=o.steps, minutes=o.minutes)
-    print(train_nerf(o.data, o.out, cfg, resume=o.resume, device=o.device))
+    print(train_nerf(o.data, o.out, cfg, resume=o.resume, force=o.force, device=o.device))
     return 0
 
 

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
-from dfnet.cli.args import arg
+from dfnet.cli.args import Choices, arg
 from dfnet.cli.main import Command
 
 
@@ -26,9 +25,10 @@ class MakeSceneOptions:
     """Frames in the unlabeled sequence."""
     seed: int = arg(0, help="random seed (textures, paths, exposure, transients)")
     """Random seed."""
-    unlabeled_walk: Literal["route", "test"] = arg(
+    unlabeled_walk: str = arg(
         "route", help="the unlabeled sequence's walk: another revisit of the training route, or along the test "
-                      "walk's path a few cm off it (covering the test area at other poses)")
+                      "walk's path a few cm off it (covering the test area at other poses)",
+        choices=Choices("dfnet.data.synthetic.writer:UnlabeledWalk"))
     """Walk of the unlabeled sequence."""
     unlabeled_transients: float = arg(0.15, help="fraction of the unlabeled frames with a transient occluder "
                                                  "(train and test: 0.15)")

@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 class Frames:
     """A split's frames, decoded once. Tensors are on the CPU; move them with ``.to(device)``.
 
-    Shape: images (n, 3, H, W) float32 in [0, 1]; world_from_cam (n, 3, 4) float32, APR frame;
+    Shape: images (n, 3, H, W) float32 in [0, 1]; world_from_cam_apr (n, 3, 4) float32;
     intrinsics (n, 4) float32 (fx, fy, cx, cy) for size ``hw``; histograms (n, K) float32 fractions.
     """
 
@@ -32,7 +32,7 @@ class Frames:
     indices: np.ndarray
     """Frame indices into the scene, (n,) int64."""
     images: Tensor
-    world_from_cam: Tensor
+    world_from_cam_apr: Tensor
     """Camera-to-world in the APR frame (OpenGL axes, metric)."""
     intrinsics: Tensor
     histograms: Tensor
@@ -45,7 +45,7 @@ class Frames:
         return len(self.names)
 
     def to(self, device) -> Frames:
-        return Frames(self.names, self.indices, self.images.to(device), self.world_from_cam.to(device),
+        return Frames(self.names, self.indices, self.images.to(device), self.world_from_cam_apr.to(device),
                       self.intrinsics.to(device), self.histograms.to(device), self.hw, self.split)
 
 
@@ -97,7 +97,7 @@ def load_frames(scene: Scene, split: str = "all", size_hw: tuple[int, int] | int
         names=tuple(scene.names[i] for i in indices),
         indices=indices,
         images=images,
-        world_from_cam=torch.as_tensor(np.asarray(poses), dtype=torch.float32),
+        world_from_cam_apr=torch.as_tensor(np.asarray(poses), dtype=torch.float32),
         intrinsics=torch.as_tensor(k, dtype=torch.float32),
         histograms=luma_histogram(images, bins),
         hw=hw,

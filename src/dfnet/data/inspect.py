@@ -24,7 +24,7 @@ def scene_info(scene: Scene, check_files: bool = True) -> dict:
     ``test_to_train_median_m`` (median over test cameras of the distance to the nearest train camera,
     metres) is there when both splits exist. ``check_files`` stats every image file (no decoding).
     """
-    centres = scene.world_from_cam[:, :, 3]
+    centres = scene.world_from_cam_raw[:, :, 3]
     info: dict = {
         "path": str(scene.root),
         "format": scene.format,
@@ -34,7 +34,7 @@ def scene_info(scene: Scene, check_files: bool = True) -> dict:
         "intrinsics": _uniform_or_range(scene.intrinsics),
         "camera_model": scene.camera_model,
         "camera_spread_m": {
-            "max_from_centre": camera_spread(scene.world_from_cam),
+            "max_from_centre": camera_spread(scene.world_from_cam_raw),
             "extent_xyz": (centres.max(0) - centres.min(0)).tolist(),
         },
         "normalization": scene.normalization.to_dict(),
@@ -68,7 +68,7 @@ def problems(scene: Scene, check_files: bool = True) -> list[str]:
     outside = np.flatnonzero((k[:, 2] < 0) | (k[:, 2] > hw[:, 1]) | (k[:, 3] < 0) | (k[:, 3] > hw[:, 0]))
     if len(outside):
         out.append(f"{len(outside)} frames have the principal point outside the image (e.g. {scene.names[outside[0]]})")
-    if len(scene) > 1 and camera_spread(scene.world_from_cam) == 0:
+    if len(scene) > 1 and camera_spread(scene.world_from_cam_raw) == 0:
         out.append("all cameras share one centre")
     for k, v in scene.splits.items():
         if len(v) == 0:

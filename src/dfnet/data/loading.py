@@ -106,8 +106,8 @@ def load_scene(
         if hasattr(mod, "depth_samples"):
             depths = mod.depth_samples(scene, train)
         if depths is None and scene.points is not None and len(scene.points):
-            depths = depths_of_points(scene.world_from_cam[train], scene.points)
-        norm = auto_normalization(scene.world_from_cam[train], depths)
+            depths = depths_of_points(scene.world_from_cam_raw[train], scene.points)
+        norm = auto_normalization(scene.world_from_cam_raw[train], depths)
     log.debug("%s: %s scene, %d frames, splits %s, normalization %s", root, name, len(scene),
               {k: len(v) for k, v in scene.splits.items()}, norm.source)
     return scene.with_normalization(norm)
@@ -119,8 +119,8 @@ MAX_COORD_M = 1e7
 
 def _check_values(scene: Scene) -> None:
     """Every parser's output: finite poses with plausible centres, finite positive intrinsics."""
-    t = scene.world_from_cam[:, :, 3]
-    bad = np.flatnonzero(~np.all(np.isfinite(scene.world_from_cam), axis=(1, 2)) | (np.abs(t).max(1) > MAX_COORD_M))
+    t = scene.world_from_cam_raw[:, :, 3]
+    bad = np.flatnonzero(~np.all(np.isfinite(scene.world_from_cam_raw), axis=(1, 2)) | (np.abs(t).max(1) > MAX_COORD_M))
     if len(bad):
         i = int(bad[0])
         raise DataError(scene.image_path(i), f"frame {i}: camera centre {t[i].tolist()} is not finite or beyond "
@@ -161,4 +161,6 @@ def require_split(scene: Scene, split: str) -> np.ndarray:
         return scene.splits[split]
     where = _SPLIT_SOURCES.get(scene.format, "{root} (this format has only 'all')")
     expected = where.format(root=scene.root, split=split, Name=split.capitalize())
-    raise DataError(scene.root, f"no split {split!r} (expected {expected}); this scene has {sorted(scene.splits)}")
+    hint = "; hold out every 8th frame with --split-rule llff" if split in ("train", "test") else ""
+    raise DataError(scene.root,
+                    f"no split {split!r} (expected {expected}); this scene has {sorted(scene.splits)}{hint}")

@@ -26,6 +26,9 @@ from torch import Tensor
 from dfnet.atomic import atomic_write_json
 from dfnet.geometry.poses import compose, invert
 
+Frame = Literal["raw", "apr", "nerf"]
+"""Pose frames: the dataset's raw metric frame, the APR frame (recentred, OpenGL axes), the NeRF frame (scaled)."""
+
 _M = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
 
 
@@ -96,7 +99,7 @@ class Normalization:
         t = (p[..., :3, 3] / self.pose_scale2 - move) / self.pose_scale
         return _back(torch.cat([p[..., :3, :3], t.unsqueeze(-1)], dim=-1), was_np)
 
-    def to_frame(self, world_from_cam_raw, frame: Literal["raw", "apr", "nerf"]):
+    def to_frame(self, world_from_cam_raw, frame: Frame):
         """Raw-frame poses expressed in ``frame``."""
         if frame == "raw":
             return world_from_cam_raw

@@ -4,11 +4,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from dfnet.data.normalization import Normalization
 from dfnet.errors import DataError
+
+OUTDOOR_FORMATS: frozenset[str] = frozenset({"cambridge", "dsacstar"})
+"""Formats of outdoor scenes (Cambridge Landmarks in its own or in DSAC*'s layout): the one list behind
+:attr:`Scene.outdoor` (outdoor accuracy thresholds, Cambridge presets, the 'paper' protocol's skip)."""
+
+SceneKind = Literal["7scenes", "cambridge", "synthetic", "other"]
+"""What ``--preset auto`` looks at: 7-Scenes, Cambridge (either layout), a ``dfnet make-scene`` folder, or
+anything else (a COLMAP / nerfstudio / LLFF capture)."""
+
+
+def scene_kind(format: str, root: str | Path) -> SceneKind:
+    """The kind of the dataset at ``root`` read by the parser ``format`` (see :data:`SceneKind`)."""
+    if (Path(root) / "scene.json").is_file():
+        return "synthetic"
+    if format in OUTDOOR_FORMATS:
+        return "cambridge"
+    return "7scenes" if format == "7scenes" else "other"
 
 
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
@@ -26,7 +44,7 @@ class Scene:
     Arrays are read-only. Poses are in the dataset's raw metric frame with OpenCV camera axes (see
     :mod:`dfnet.geometry`); use ``normalization.to_frame`` for the APR or NeRF frame.
 
-    Shape: world_from_cam (N, 3, 4) float64; intrinsics (N, 4) as (fx, fy, cx, cy) in pixels of the
+    Shape: world_from_cam_raw (N, 3, 4) float64; intrinsics (N, 4) as (fx, fy, cx, cy) in pixels of the
     full-size image; image_hw (N, 2) as (H, W).
     """
 
@@ -35,7 +53,8 @@ class Scene:
     """Parser that read it: '7scenes', 'cambridge', 'dsacstar', 'nerfstudio', 'colmap', 'llff'."""
     names: tuple[str, ...]
     """Image paths relative to ``root`` (the key for matching pose files)."""
-    world_from_cam: np.ndarray
+    world_from_cam_raw: np.ndarray
+    """Camera-to-world in the dataset's raw metric frame (OpenCV axes)."""
     intrinsics: np.ndarray
     image_hw: np.ndarray
     splits: dict[str, np.ndarray]
@@ -52,13 +71,13 @@ class Scene:
     def __post_init__(self):
         n = len(self.names)
         for name, arr, shape in [
-            ("world_from_cam", self.world_from_cam, (n, 3, 4)),
+            ("world_from_cam_raw", self.world_from_cam_raw, (n, 3, 4)),
             ("intrinsics", self.intrinsics, (n, 4)),
             ("image_hw", self.image_hw, (n, 2)),
         ]:
             if arr.shape != shape:
                 raise ValueError(f"Scene.{name} has shape {arr.shape}, expected {shape}")
-        object.__setattr__(self, "world_from_cam", _frozen(np.asarray(self.world_from_cam, np.float64)))
+        object.__setattr__(self, "world_from_cam_raw", _frozen(np.asarray(self.world_from_cam_raw, np.float64)))
         object.__setattr__(self, "intrinsics", _frozen(np.asarray(self.intrinsics, np.float64)))
         object.__setattr__(self, "image_hw", _frozen(np.asarray(self.image_hw, np.int64)))
         object.__setattr__(self, "distortion", _frozen(self.distortion))
@@ -69,6 +88,15 @@ class Scene:
 
     def __len__(self) -> int:
         return len(self.names)
+
+    @property
+    def outdoor(self) -> bool:
+        """An outdoor scene (:data:`OUTDOOR_FORMATS`): evaluated with the outdoor thresholds too."""
+        return self.format in OUTDOOR_FORMATS
+
+    @property
+    def kind(self) -> SceneKind:
+        return scene_kind(self.format, self.root)
 
     def image_path(self, i: int) -> Path:
         return self.root / self.names[i]
@@ -81,7 +109,7 @@ class Scene:
 
     def poses(self, split: str = "all", frame: str = "raw") -> np.ndarray:
         """Camera-to-world (n, 3, 4) of a split in the 'raw', 'apr' or 'nerf' frame."""
-        return self.normalization.to_frame(self.world_from_cam[self.split(split)], frame)
+        return self.normalization.to_frame(self.world_from_cam_raw[self.split(split)], frame)
 
     def with_normalization(self, normalization: Normalization) -> Scene:
         return replace(self, normalization=normalization)

@@ -1,8 +1,13 @@
-"""Split rules: which frames of a scene train and which test, when the dataset's own split files are not used."""
+"""Split rules: which frames of a scene train and which test, when the dataset's own split files are not used.
+
+Every stage takes the same rule (``--split-rule``, saved in the run's config), so a capture with no split
+files (COLMAP, LLFF, nerfstudio without split lists) can be trained on and evaluated on held-out views.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import typing
 from typing import Literal
 
 import numpy as np
@@ -10,20 +15,44 @@ import numpy as np
 from dfnet.data.scene import Scene
 from dfnet.errors import ConfigError
 
-SplitRule = Literal["files", "even-odd"]
+SplitRule = Literal["files", "even-odd", "llff"]
+"""``files``: the dataset's own split files. ``even-odd``: frames in name order, even positions train, odd
+test (e.g. one 7-Scenes sequence). ``llff``: every 8th frame in name order is held out for test, starting
+with the first (LLFF's and NeRF's convention, ``llffhold = 8``), the rest train."""
+
+SPLIT_RULES: tuple[str, ...] = typing.get_args(SplitRule)
+
+LLFF_HOLD = 8
+"""Every this many frames one is held out under the ``llff`` rule."""
+
+
+def _name_order(scene: Scene) -> np.ndarray:
+    return np.argsort(np.asarray(scene.names, dtype=object), kind="stable")
+
+
+def _with_splits(scene: Scene, train: np.ndarray, test: np.ndarray) -> Scene:
+    splits = {k: v for k, v in scene.splits.items() if k not in ("train", "test")}
+    splits.update(train=np.sort(train), test=np.sort(test))
+    return dataclasses.replace(scene, splits=splits)
+
+
+def hold_out_every(scene: Scene, n: int) -> Scene:
+    """The scene with every ``n``-th frame in name order (positions 0, n, 2n, ...) as 'test', the rest 'train'."""
+    if n < 2:
+        raise ConfigError(f"hold-out period must be >= 2, got {n}")
+    order = _name_order(scene)
+    held = np.zeros(len(order), dtype=bool)
+    held[::n] = True
+    return _with_splits(scene, order[~held], order[held])
 
 
 def apply_split_rule(scene: Scene, rule: SplitRule) -> Scene:
-    """The scene with its 'train'/'test' splits set by ``rule``.
-
-    ``files``: the dataset's own split files (unchanged). ``even-odd``: frames in name order, even
-    positions train, odd positions test (for a capture with no split files, e.g. one 7-Scenes sequence).
-    """
+    """The scene with its 'train'/'test' splits set by ``rule`` (see :data:`SplitRule`); other splits are kept."""
     if rule == "files":
         return scene
     if rule == "even-odd":
-        order = np.argsort(np.asarray(scene.names, dtype=object), kind="stable")
-        splits = {k: v for k, v in scene.splits.items() if k not in ("train", "test")}
-        splits.update(train=np.sort(order[0::2]), test=np.sort(order[1::2]))
-        return dataclasses.replace(scene, splits=splits)
-    raise ConfigError(f"unknown split rule {rule!r}; expected 'files' or 'even-odd'")
+        order = _name_order(scene)
+        return _with_splits(scene, order[0::2], order[1::2])
+    if rule == "llff":
+        return hold_out_every(scene, LLFF_HOLD)
+    raise ConfigError(f"unknown split rule {rule!r}; expected one of {', '.join(SPLIT_RULES)}")

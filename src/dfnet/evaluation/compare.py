@@ -27,7 +27,7 @@ from dfnet.geometry import pose_errors
 
 log = logging.getLogger(__name__)
 
-GtFormat = Literal["12col", "tum", "ace", "mapfree", "scene"]
+GtFormat = Literal[PoseFormat, "scene"]
 """Ground-truth formats: the pose-file formats, or ``scene`` (a dataset folder and a split)."""
 
 
@@ -119,21 +119,18 @@ def match_pose_files(pred: PoseFile, gt: PoseFile) -> MatchedErrors:
     )
 
 
-OUTDOOR_SCENE_FORMATS = ("cambridge", "cambridge_dsac")
-"""Dataset formats whose scenes get the outdoor thresholds automatically."""
-
-
 def scene_ground_truth(path: str | Path, split: str = "test") -> tuple[PoseFile, bool]:
     """The camera-to-world poses (raw frame) and names of a dataset split, as a :class:`PoseFile`.
 
-    Also returns whether the dataset is outdoor (Cambridge-style). Any layout ``load_scene`` reads.
+    Also returns whether the dataset is outdoor (:attr:`dfnet.data.scene.Scene.outdoor`, the one rule
+    ``dfnet eval`` uses too). Any layout ``load_scene`` reads.
     """
     from dfnet.data.loading import load_scene  # the data layer, only when a dataset is the ground truth
 
     scene = load_scene(path, skip_missing=True)
     idx = scene.split(split)
-    pf = PoseFile(Path(path), "scene", np.asarray(scene.world_from_cam)[idx], tuple(scene.names[i] for i in idx))
-    return pf, scene.format in OUTDOOR_SCENE_FORMATS
+    pf = PoseFile(Path(path), "scene", np.asarray(scene.world_from_cam_raw)[idx], tuple(scene.names[i] for i in idx))
+    return pf, scene.outdoor
 
 
 def evaluate_matched(

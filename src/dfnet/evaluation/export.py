@@ -1,18 +1,18 @@
-"""Export a run's predictions for a split as a pose file in the dataset's metric (raw) frame."""
+"""Write predicted poses (raw metric frame) as a pose file, with each format's conventions.
+
+Predicting a run's split and exporting it (``dfnet export-poses``) is
+:func:`dfnet.evaluation.run_eval.export_poses`, which calls :func:`export_predictions`.
+"""
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from dfnet.errors import ConfigError
 from dfnet.evaluation.posefiles import PoseFormat, write_poses
 from dfnet.geometry import pose_errors
-
-log = logging.getLogger(__name__)
 
 
 def flat_name(name: str) -> str:
@@ -52,33 +52,3 @@ def export_predictions(
         names = None
     return write_poses(out, pred, format, names, header=header if format in ("12col", "tum") else None, **kw)
 
-
-def export_poses(
-    run: str | Path,
-    out: str | Path,
-    *,
-    split: str = "test",
-    format: PoseFormat = "12col",
-    gt_out: str | Path | None = None,
-    refine: int = 0,
-) -> list[Path]:
-    """Predict ``split`` with the run's model and write the poses (and optionally the ground truth) as ``format``.
-
-    Returns the written paths (predictions first).
-    """
-    try:
-        from dfnet.evaluation.run_eval import predict_split  # the DFNet stage; imported lazily
-    except ImportError as e:
-        raise ConfigError(f"cannot export {run}: the DFNet evaluation module is not available ({e})") from e
-
-    p = predict_split(Path(run), split, refine=refine)
-    gt = np.asarray(p.gt, dtype=np.float64)
-    header = (f"dfnet export-poses {run} --split {split} --refine {refine}: camera-to-world, raw dataset frame "
-              f"(metres, OpenCV camera axes)")
-    loss = getattr(p, "loss", None)
-    paths = [export_predictions(out, p.names, p.world_from_cam, gt, format, loss=loss, header=header)]
-    if gt_out is not None:
-        paths.append(export_predictions(gt_out, p.names, gt, None, format,
-                                        header=f"ground truth of split {split} of the run {run}'s dataset"))
-    log.info("wrote %d poses of split %s to %s", len(gt), split, paths[0])
-    return paths

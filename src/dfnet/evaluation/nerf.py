@@ -14,8 +14,10 @@ from torch import Tensor
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.images import scale_intrinsics
 from dfnet.data.loading import load_scene
+from dfnet.data.splits import apply_split_rule
+from dfnet.errors import ConfigError
 from dfnet.models.nerfh import NerfRenderer, load_nerf
-from dfnet.training.runstate import read_run_config
+from dfnet.runs import load_run
 
 
 def psnr(a: Tensor, b: Tensor) -> Tensor:
@@ -46,9 +48,11 @@ def ssim(a: Tensor, b: Tensor, window: int = 11, sigma: float = 1.5) -> Tensor:
 
 
 def _run_frames(run: Path, split: str, renderer: NerfRenderer, data: str | Path | None = None) -> Frames:
-    cfg = read_run_config(run, "nerf")
-    scene = load_scene(data or cfg["data"], normalization=renderer.normalization)
-    return load_frames(scene, split, tuple(cfg["hw"]))
+    info = load_run(run, "nerf")
+    if data is None and info.data is None:
+        raise ConfigError(f"{info.file}: no 'data' entry (the dataset the run was trained on); pass the dataset")
+    scene = apply_split_rule(load_scene(data or info.data, normalization=renderer.normalization), info.split_rule)
+    return load_frames(scene, split, info.input_hw)
 
 
 @torch.no_grad()
@@ -59,7 +63,7 @@ def render_frames(renderer: NerfRenderer, frames: Frames, hist: Tensor | None = 
     outs = []
     for s in range(0, len(frames), batch):
         sl = slice(s, s + batch)
-        outs.append(renderer.render(frames.world_from_cam[sl].to(dev), frames.intrinsics[sl].to(dev), frames.hw,
+        outs.append(renderer.render(frames.world_from_cam_apr[sl].to(dev), frames.intrinsics[sl].to(dev), frames.hw,
                                     hist[sl].to(dev)).clamp(0, 1).cpu())
     return torch.cat(outs)
 
@@ -69,7 +73,7 @@ def render_fps(renderer: NerfRenderer, frames: Frames, hw: tuple[int, int] = (60
     """Frames per second rendering single ``hw`` images (after one warm-up render)."""
     dev = renderer.device
     k = scale_intrinsics(frames.intrinsics[:1], frames.hw, hw).to(dev)
-    pose, hist = frames.world_from_cam[:1].to(dev), frames.histograms[:1].to(dev)
+    pose, hist = frames.world_from_cam_apr[:1].to(dev), frames.histograms[:1].to(dev)
     renderer.render(pose, k, hw, hist)
     if dev.type == "cuda":
         torch.cuda.synchronize()
@@ -107,7 +111,7 @@ def write_render_strips(run: str | Path, split: str, out: str | Path, *, device:
     frames = _run_frames(run, split, renderer)
     n = len(frames) if limit is None else min(limit, len(frames))
     other = frames.histograms.roll(max(1, len(frames) // 2), dims=0)
-    sub = Frames(frames.names[:n], frames.indices[:n], frames.images[:n], frames.world_from_cam[:n],
+    sub = Frames(frames.names[:n], frames.indices[:n], frames.images[:n], frames.world_from_cam_apr[:n],
                  frames.intrinsics[:n], frames.histograms[:n], frames.hw, frames.split)
     own = render_frames(renderer, sub)
     swapped = render_frames(renderer, sub, other[:n])

@@ -1,11 +1,12 @@
 """``write_report``: a Markdown and a self-contained HTML report from run folders.
 
-Reads, per run, ``RUN/config.json`` (stage, options, dataset path), ``RUN/eval-<split>*.json`` (the
+Reads, per run, its record (:func:`dfnet.runs.load_run`: stage, options, dataset path), ``RUN/eval-<split>*.json`` (the
 metrics of ``dfnet eval``, one table row each) and ``RUN/predictions-<split>*.txt`` (12col, raw
 frame). Ground truth for the trajectory and CDF figures comes from ``RUN/gt-<split>.txt`` when there
 is one, else from the dataset named in the config. Figures that need the models (renders, feature
-maps, the L_dm curve, RVS samples) come from :mod:`dfnet.evaluation.report_renders`. Whatever cannot
-be drawn is listed under "Missing" with the reason; nothing here raises for an incomplete run.
+maps, the L_dm curve, RVS samples) come from :mod:`dfnet.evaluation.report_renders`, drawn from the
+runs that :func:`render_runs` picks. Whatever cannot be drawn is listed under "Missing" with the reason;
+nothing here raises for an incomplete run.
 """
 
 from __future__ import annotations
@@ -22,25 +23,29 @@ from pathlib import Path
 import numpy as np
 
 from dfnet.atomic import atomic_write_text
+from dfnet.errors import ConfigError
 from dfnet.evaluation.compare import match_pose_files
 from dfnet.evaluation.metrics import INDOOR_THRESHOLDS, threshold_key
 from dfnet.evaluation.plots import plot_error_cdfs, plot_trajectories
 from dfnet.evaluation.posefiles import PoseFile, read_poses
+from dfnet.evaluation.report_renders import RenderFigureConfig, RenderRuns, render_figures
+from dfnet.runs import Run, load_run
 
 log = logging.getLogger(__name__)
 
-STAGE_LABELS = {"nerf": "NeRF-H", "dfnet": "DFNet", "finetune": "DFNet_dm"}
 ROW_ORDER = {"PoseNet-style baseline": 0, "DFNet": 1, "Direct-PN+U-style (photometric)": 2, "DFNet_dm": 3}
+ORACLE_LABEL = "nearest-training-camera oracle"
+"""The results table's last row: ground truth (:mod:`dfnet.evaluation.oracle`), the bound of any retrieval."""
 
 
 @dataclass(frozen=True)
 class RunInfo:
-    """One run folder and what its config.json says."""
+    """One run folder and its record (:func:`dfnet.runs.load_run`)."""
 
     path: Path
     stage: str
     label: str
-    config: dict
+    run: Run
 
 
 @dataclass(frozen=True)
@@ -64,29 +69,37 @@ class Report:
         self.blocks.append((kind, payload))
 
 
-def run_label(cfg: dict, path: Path) -> str:
-    """Method name of a run: an explicit ``label`` in config.json, else from the stage and its options."""
-    if isinstance(cfg.get("label"), str):
-        return cfg["label"]
-    stage, opts = cfg.get("stage", "?"), cfg.get("config") or {}
-    if stage == "dfnet" and opts.get("render_pairs") is False and opts.get("rvs") is False:
-        return "PoseNet-style baseline"
-    if stage == "finetune" and opts.get("matching") == "photometric":
-        return "Direct-PN+U-style (photometric)"
-    if stage == "nerf" and (opts.get("appearance") == "frame"):
-        return "NeRF-W (frame codes)"
-    return STAGE_LABELS.get(stage, f"{stage} ({path.name})")
+def run_label(run: Run) -> str:
+    """Method name of a run: its explicit ``label``, else from the stage and its options."""
+    return run.method
 
 
 def read_run(path: str | Path) -> RunInfo | None:
-    """A run's config.json, or None when it is missing or unreadable (logged)."""
+    """A run folder's record, or None when it is missing or unreadable (logged)."""
     path = Path(path)
     try:
-        cfg = json.loads((path / "config.json").read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        run = load_run(path)
+    except ConfigError as e:
         log.warning("%s: not a readable run folder (%s)", path, e)
         return None
-    return RunInfo(path, str(cfg.get("stage", "?")), run_label(cfg, path), cfg)
+    return RunInfo(path, run.stage, run_label(run), run)
+
+
+def render_runs(infos: Sequence[RunInfo]) -> RenderRuns:
+    """The runs the model-based figures draw from; without a NeRF-H run, the one a DFNet run was trained against."""
+    nerf = next((i for i in infos if i.stage == "nerf" and "NeRF-W" not in i.label), None)
+    nerf_w = next((i for i in infos if i.stage == "nerf" and "NeRF-W" in i.label), None)
+    dfnet = next((i for i in infos if i.label == "DFNet"), None) or next(
+        (i for i in infos if i.stage in ("dfnet", "finetune")), None)
+    if nerf is None:  # the NeRF-H a DFNet or DFNet_dm run was trained against
+        for i in infos:
+            ref = getattr(i.run, "nerf", None)
+            nerf = read_run(ref) if ref is not None else None
+            if nerf is not None and nerf.stage == "nerf":
+                break
+            nerf = None
+    finetune = next((i for i in infos if i.stage == "finetune"), None)
+    return RenderRuns(nerf, nerf_w, dfnet, finetune)
 
 
 def collect_results(run: RunInfo, split: str) -> list[MethodResult]:
@@ -112,7 +125,25 @@ def collect_results(run: RunInfo, split: str) -> list[MethodResult]:
 
 def _sort_key(r: MethodResult) -> tuple:
     base = r.label.split(" + ")[0]
-    return (ROW_ORDER.get(base, 9), " + " in r.label, r.label)
+    order = ROW_ORDER.get(base, 0.5 if base.startswith("retrieval") else 9)  # retrieval beside the baseline
+    return (order, " + " in r.label, r.label)
+
+
+def oracle_result(infos: Sequence[RunInfo], split: str) -> MethodResult | None:
+    """The nearest-training-camera oracle on ``split`` of the first pose-predicting run's dataset (with that
+    run's split rule), as a table row without predictions; None when no such run names a readable dataset."""
+    from dfnet.data.loading import load_scene  # data layer; only needed for the oracle row
+    from dfnet.data.splits import apply_split_rule
+    from dfnet.evaluation.oracle import oracle_summary
+
+    for info in infos:
+        if info.stage in ("dfnet", "finetune", "retrieval") and info.run.data:
+            try:
+                scene = apply_split_rule(load_scene(info.run.data, skip_missing=True), info.run.split_rule)
+                return MethodResult(ORACLE_LABEL, info, oracle_summary(scene, split), None)
+            except Exception as e:  # noqa: BLE001 - a report lists what it cannot show
+                log.warning("%s: no oracle row (%s)", info.run.data, e)
+    return None
 
 
 def results_table(results: Sequence[MethodResult]) -> tuple[list[str], list[list[str]]]:
@@ -139,9 +170,9 @@ def results_table(results: Sequence[MethodResult]) -> tuple[list[str], list[list
 def _scene_ground_truth(run: RunInfo, names: Sequence[str] | None) -> PoseFile:
     from dfnet.data.loading import load_scene  # data layer; only needed when the run has no gt file
 
-    data = run.config.get("data")
+    data = run.run.data
     if not data:
-        raise ValueError(f"{run.path}/config.json names no dataset ('data')")
+        raise ValueError(f"{run.run.file} names no dataset ('data')")
     if names is None:
         raise ValueError("the predictions have no image names to look up in the dataset")
     scene = load_scene(data, skip_missing=True)
@@ -150,7 +181,7 @@ def _scene_ground_truth(run: RunInfo, names: Sequence[str] | None) -> PoseFile:
     if absent:
         raise ValueError(f"{len(absent)} predicted frames are not in the dataset {data} (e.g. {absent[0]})")
     idx = [index[n] for n in names]
-    return PoseFile(Path(data), "scene", np.asarray(scene.world_from_cam)[idx], tuple(names))
+    return PoseFile(Path(data), "scene", np.asarray(scene.world_from_cam_raw)[idx], tuple(names))
 
 
 def ground_truth(run: RunInfo, split: str, names: Sequence[str] | None = None) -> PoseFile:
@@ -221,14 +252,18 @@ def write_report(
             infos.append(info)
     results = sorted([row for info in infos for row in collect_results(info, split)], key=_sort_key)
     for info in infos:
-        if info.stage in ("dfnet", "finetune") and not any(r.run is info for r in results):
+        if info.stage in ("dfnet", "finetune", "retrieval") and not any(r.run is info for r in results):
             rep.missing.append(f"{info.label} ({info.path}): no eval-{split}.json (run `dfnet eval {info.path}`)")
     rep.add("h2", f"Results ({split} split)")
     if results:
-        rep.add("table", results_table(results))
+        oracle = oracle_result(infos, split)
+        rep.add("table", results_table(results + ([oracle] if oracle is not None else [])))
         rep.add("p", "Median translation / rotation error and the share of frames within each (m, °) threshold "
                      "(both must hold), as in the paper's tables. Rotations are projected onto SO(3) before "
-                     "measuring.")
+                     "measuring." + (f" The {ORACLE_LABEL} gives every frame the pose of the training camera "
+                                     "nearest to its true position: it uses the ground truth, so it is no method "
+                                     "but the bound any retrieval of a training image can reach."
+                                     if oracle is not None else ""))
         ranked = sorted((r for r in results if " + " not in r.label), key=lambda r: r.metrics.get("median_t_m", 1e9))
         if len(ranked) > 1:
             rep.add("p", "Ordering by median translation error: " + " < ".join(
@@ -238,11 +273,9 @@ def write_report(
     rep.add("h2", "Pose errors")
     _pose_figures(rep, results, split, figs)
     if renders:
-        from dfnet.evaluation.report_renders import RenderFigureConfig, render_figures
-
         rep.add("h2", "Renders and features")
         before = len(rep.blocks)
-        render_figures(rep, infos, split, figs, render_config or RenderFigureConfig())
+        render_figures(rep, render_runs(infos), split, figs, render_config or RenderFigureConfig())
         if len(rep.blocks) == before:
             rep.add("p", "None could be made (see Missing).")
     else:
@@ -264,7 +297,7 @@ def _runs_section(rep: Report, infos: Sequence[RunInfo]) -> None:
                 summary = ", ".join(f"{k}={v:.4g}" for k, v in nums)
             except (OSError, json.JSONDecodeError, AttributeError):
                 summary = "(metrics.json unreadable)"
-        rows.append([info.label, info.stage, str(info.path), str(info.config.get("data", "–")), summary or "–"])
+        rows.append([info.label, info.stage, str(info.path), str(info.run.data or "–"), summary or "–"])
     rep.add("table", (["method", "stage", "run folder", "dataset", "training metrics"], rows))
 
 

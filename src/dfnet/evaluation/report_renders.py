@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -40,30 +40,17 @@ class RenderFigureConfig:
     """Seed of the RVS draw."""
 
 
-def _find_hw(cfg: dict) -> tuple[int, int] | None:
-    for d in (cfg, cfg.get("config") or {}):
-        for key in ("input_hw", "render_hw", "image_hw", "size_hw", "hw"):
-            v = d.get(key)
-            if isinstance(v, list | tuple) and len(v) == 2:
-                return int(v[0]), int(v[1])
-    return None
+class RenderRuns(NamedTuple):
+    """The runs the model-based figures draw from, each a :class:`dfnet.evaluation.report.RunInfo` or None."""
 
-
-def _pick_runs(infos):
-    from dfnet.evaluation.report import read_run
-
-    nerf = next((i for i in infos if i.stage == "nerf" and "NeRF-W" not in i.label), None)
-    nerf_w = next((i for i in infos if i.stage == "nerf" and "NeRF-W" in i.label), None)
-    dfnet = next((i for i in infos if i.label == "DFNet"), None) or next(
-        (i for i in infos if i.stage in ("dfnet", "finetune")), None)
-    if nerf is None:  # the NeRF-H a DFNet or DFNet_dm run was trained against
-        for i in infos:
-            ref = i.config.get("nerf") or i.config.get("nerf_run") or (i.config.get("dfnet") or {}).get("nerf")
-            if isinstance(ref, str) and (Path(ref) / "config.json").is_file():
-                nerf = read_run(ref)
-                break
-    finetune = next((i for i in infos if i.stage == "finetune"), None)
-    return nerf, nerf_w, dfnet, finetune
+    nerf: Any
+    """The NeRF-H that renders (None: no model-based figure can be made)."""
+    nerf_w: Any
+    """A NeRF with per-frame appearance codes (the render strip's NeRF-W column)."""
+    dfnet: Any
+    """The DFNet whose features are shown and whose RVS settings are drawn."""
+    finetune: Any
+    """A DFNet_dm run whose matching settings (cosine, levels, render scale) the L_dm curve uses."""
 
 
 def _frames(run, split: str, hw, short_side: int):
@@ -71,14 +58,13 @@ def _frames(run, split: str, hw, short_side: int):
     from dfnet.data.loading import load_scene
     from dfnet.data.normalization import Normalization
 
-    data = run.config.get("data")
+    data = run.run.data
     if not data:
-        raise ValueError(f"{run.path}/config.json names no dataset ('data')")
+        raise ValueError(f"{run.run.file} names no dataset ('data')")
     norm_file = run.path / "normalization.json"
     norm = Normalization.load(norm_file) if norm_file.is_file() else None
     scene = load_scene(data, normalization=norm, skip_missing=True)
-    rule = (run.config.get("config") or {}).get("split_rule") or ((run.config.get("dfnet") or {}).get("config")
-                                                                   or {}).get("split_rule")
+    rule = run.run.split_rule
     if rule and rule != "files":
         from dfnet.data.splits import apply_split_rule
 
@@ -90,9 +76,9 @@ def _evenly(n: int, k: int) -> list[int]:
     return sorted({int(round(x)) for x in np.linspace(0, n - 1, min(k, n))})
 
 
-def render_figures(rep, infos: Sequence, split: str, figs: Path, config: RenderFigureConfig = RenderFigureConfig()):
+def render_figures(rep, runs: RenderRuns, split: str, figs: Path, config: RenderFigureConfig = RenderFigureConfig()):
     """Add every model-based figure the runs allow to ``rep`` (a :class:`dfnet.evaluation.report.Report`)."""
-    nerf, nerf_w, dfnet, finetune = _pick_runs(infos)
+    nerf, nerf_w, dfnet, finetune = runs
     if nerf is None:
         rep.missing.append("render, feature, L_dm and RVS figures: no NeRF-H run given or referenced")
         return
@@ -133,18 +119,19 @@ def _short(name: str) -> str:
 
 
 def _strip(rep, nerf, nerf_w, renderer, split, figs, config, device) -> None:
-    f = _frames(nerf, split, _find_hw(nerf.config), config.short_side)
+    f = _frames(nerf, split, nerf.run.input_hw, config.short_side)
     idx = _evenly(len(f), config.strip_frames)
     hist = f.histograms
     # "another frame's histogram": the frame of the split whose histogram differs most (L1)
     other = [int(torch.argmax((hist - hist[i]).abs().sum(1))) for i in idx]
-    own = _render(renderer, f.world_from_cam[idx], f.intrinsics[idx], f.hw, hist[idx], device)
-    swapped = _render(renderer, f.world_from_cam[idx], f.intrinsics[idx], f.hw, hist[other], device)
+    own = _render(renderer, f.world_from_cam_apr[idx], f.intrinsics[idx], f.hw, hist[idx], device)
+    swapped = _render(renderer, f.world_from_cam_apr[idx], f.intrinsics[idx], f.hw, hist[other], device)
     w = None
     if nerf_w is not None:
         from dfnet.models.nerfh import load_nerf
 
-        w = _render(load_nerf(nerf_w.path, device), f.world_from_cam[idx], f.intrinsics[idx], f.hw, hist[idx], device)
+        w = _render(load_nerf(nerf_w.path, device), f.world_from_cam_apr[idx], f.intrinsics[idx], f.hw, hist[idx],
+                    device)
     else:
         rep.missing.append("NeRF-W (frame code) column of the render strip: no NeRF run with frame codes given")
     rows = [[f.images[i], own[j], swapped[j], None if w is None else w[j]] for j, i in enumerate(idx)]
@@ -157,26 +144,26 @@ def _strip(rep, nerf, nerf_w, renderer, split, figs, config, device) -> None:
 
 
 def _rvs_settings(dfnet) -> tuple[float, float, float]:
-    opts = (dfnet.config.get("config") or {}) if dfnet is not None else {}
+    opts = dfnet.run.config if dfnet is not None else {}
     return float(opts.get("rvs_trans", 0.2)), float(opts.get("rvs_rot_deg", 10.0)), float(opts.get("rvs_d_max", 0.2))
 
 
 def _rvs(rep, nerf, dfnet, renderer, figs, config, device) -> None:
     from dfnet.geometry import perturb_poses, pose_errors
 
-    f = _frames(nerf, "train", _find_hw(nerf.config), config.short_side)
+    f = _frames(nerf, "train", nerf.run.input_hw, config.short_side)
     trans, rot, d_max = _rvs_settings(dfnet)
     gen = torch.Generator().manual_seed(config.seed)
-    virtual = perturb_poses(f.world_from_cam.double(), trans_max=trans, rot_max_deg=rot, d_max=d_max,
-                            generator=gen).to(f.world_from_cam.dtype)
+    virtual = perturb_poses(f.world_from_cam_apr.double(), trans_max=trans, rot_max_deg=rot, d_max=d_max,
+                            generator=gen).to(f.world_from_cam_apr.dtype)
     idx = _evenly(len(f), config.rvs_samples)
     imgs = _render(renderer, virtual[idx], f.intrinsics[idx], f.hw, f.histograms[idx], device)
-    t, r = pose_errors(virtual[idx], f.world_from_cam[idx])
+    t, r = pose_errors(virtual[idx], f.world_from_cam_apr[idx])
     titles = [f"{_short(f.names[i])}: +{float(a):.2f} m, {float(b):.1f}°" for i, a, b in zip(idx, t, r, strict=True)]
     p = plot_rvs_samples(figs / "rvs_samples.png", list(imgs), titles)
     rep.add("figure", (p, f"Random view synthesis: NeRF-H renders at training poses perturbed by up to {trans:g} m "
                           f"per axis and {rot:g}° per world axis (title: offset from the source pose)."))
-    p = plot_rvs_poses(figs / "rvs_poses.png", f.world_from_cam, virtual, camera_up=(0.0, 1.0, 0.0))
+    p = plot_rvs_poses(figs / "rvs_poses.png", f.world_from_cam_apr, virtual, camera_up=(0.0, 1.0, 0.0))
     rep.add("figure", (p, "Training cameras (black) and one RVS virtual camera drawn from each (orange), top view."))
 
 
@@ -185,10 +172,10 @@ def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device)
     from dfnet.models.dfnet import LEVELS, load_dfnet
 
     model = load_dfnet(dfnet.path, device).eval()
-    f = _frames(dfnet, split, _find_hw(dfnet.config), config.short_side)
+    f = _frames(dfnet, split, dfnet.run.input_hw, config.short_side)
     i = _evenly(len(f), 1)[0]
     real = f.images[i:i + 1]
-    rendered = _render(renderer, f.world_from_cam[i:i + 1], f.intrinsics[i:i + 1], f.hw, f.histograms[i:i + 1],
+    rendered = _render(renderer, f.world_from_cam_apr[i:i + 1], f.intrinsics[i:i + 1], f.hw, f.histograms[i:i + 1],
                        device)
     levels = tuple(LEVELS)
     fr = [x[0].cpu() for x in extract_features(model, real.to(device), levels)]
@@ -199,7 +186,7 @@ def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device)
     rep.add("figure", (p, f"DFNet features of a real test image ({f.names[i]}) and of the NeRF-H render at its pose: "
                           "the first three principal components (fitted on both maps together) as RGB, "
                           "so matching colours mean matching features (paper fig. 3)."))
-    opts = (finetune.config.get("config") or {}) if finetune is not None else {}
+    opts = finetune.run.config if finetune is not None else {}
     mc = MatchingConfig(cosine=opts.get("cosine", "per_channel"), levels=tuple(opts.get("levels", (0,))),
                         render_scale=float(opts.get("render_scale", 0.25)))
     _loss_curve(rep, model, renderer, f, mc, figs, config, device, _rvs_settings(dfnet))
@@ -230,7 +217,7 @@ def _loss_curve(rep, model, renderer, f, mc, figs, config, device, rvs) -> None:
     frames = _evenly(len(f), config.curve_frames)
     for i in frames:
         for kind, off in offsets.items():
-            poses = _offset_poses(f.world_from_cam[i], kind, off)
+            poses = _offset_poses(f.world_from_cam_apr[i], kind, off)
             imgs = render_for_matching(lambda p, kk, hw, h: renderer.render(p, kk, hw, h), poses.to(device),
                                        f.intrinsics[i].expand(k, 4).to(device), f.hw,
                                        f.histograms[i].expand(k, -1).to(device), mc.render_scale)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,46 +24,20 @@ from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 from dfnet.evaluation.export import export_predictions
 from dfnet.evaluation.metrics import summarize_errors
+from dfnet.evaluation.posefiles import PoseFormat
+from dfnet.evaluation.predictions import Predictions
 from dfnet.geometry import matrix_from_pose12, pose_errors, project_to_so3
-from dfnet.training.runstate import read_run_config
+from dfnet.runs import DfnetRun, FinetuneRun, load_run
 
 log = logging.getLogger(__name__)
 
-OUTDOOR_FORMATS = ("cambridge", "cambridge_dsac", "dsacstar")
 
-
-@dataclass(frozen=True)
-class Predictions:
-    """A split's predicted and ground-truth poses, raw metric frame (OpenCV camera axes).
-
-    Shape: world_from_cam (n, 3, 4), gt (n, 3, 4) float64; loss (n,) when refined.
-    """
-
-    names: tuple[str, ...]
-    world_from_cam: np.ndarray
-    gt: np.ndarray
-    ms_per_image: float
-    """Inference time per image (network forward, plus refinement when asked), milliseconds."""
-    loss: np.ndarray | None = None
-    """Per-frame matching loss after refinement (None without refinement)."""
-    outdoor: bool = False
-    """Whether the dataset is outdoor (Cambridge-style thresholds are added)."""
-
-
-def _run_settings(run: Path) -> tuple[dict, str, tuple[int, int], str, str | None]:
-    cfg = read_run_config(run)
-    if cfg.get("stage") not in ("dfnet", "finetune"):
-        raise ConfigError(f"{run}: expected a DFNet or DFNet_dm run, found a {cfg.get('stage')!r} run")
-    from dfnet.training.finetune import dfnet_input_hw
-
-    hw = dfnet_input_hw(run, cfg)
-    inner = cfg.get("config", {})
-    dfnet_inner = cfg.get("dfnet", {}).get("config", {}) if isinstance(cfg.get("dfnet"), dict) else {}
-    rule = inner.get("split_rule") or dfnet_inner.get("split_rule") or "files"
-    nerf = cfg.get("nerf") or cfg.get("nerf_run") or (cfg.get("dfnet") or {}).get("nerf")
-    if not cfg.get("data"):
-        raise ConfigError(f"{run}/config.json: no 'data' entry (the dataset the run was trained on)")
-    return cfg, cfg["data"], hw, rule, nerf
+def _load_run(run: Path) -> DfnetRun | FinetuneRun:
+    """The DFNet or DFNet_dm run to evaluate; it must name its dataset."""
+    info = load_run(run, "dfnet", "finetune")
+    if info.data is None:
+        raise ConfigError(f"{info.file}: no 'data' entry (the dataset the run was trained on)")
+    return info
 
 
 def _timed(fn, device: torch.device):
@@ -77,8 +50,8 @@ def _timed(fn, device: torch.device):
     return out, time.perf_counter() - t0
 
 
-def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int, run_cfg: dict,
-            renderer=None, matching: str | None = None):
+def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int,
+            info: DfnetRun | FinetuneRun, renderer=None, matching: str | None = None):
     from dfnet.localization.refine import refine_config_for_run, refine_poses
 
     if renderer is None:
@@ -91,7 +64,7 @@ def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, devi
     for i in range(0, len(frames), batch):
         sl = slice(i, i + batch)
         res = refine_poses(model, renderer, frames.images[sl], apr[sl], frames.intrinsics[sl],
-                           frames.histograms[sl], steps, refine_config_for_run(run_cfg, frames.hw, matching))
+                           frames.histograms[sl], steps, refine_config_for_run(info, matching))
         poses.append(res.world_from_cam_apr.detach())
         losses.append(res.loss.detach())
     return torch.cat(poses), torch.cat(losses)
@@ -99,20 +72,28 @@ def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, devi
 
 def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batch: int = 16,
                   device: str | torch.device | None = None, renderer=None,
-                  refine_matching: str | None = None) -> Predictions:
+                  refine_matching: str | None = None, split_rule: str | None = None) -> Predictions:
     """Predict every frame of ``split`` of the run's dataset with its selected model (``RUN/model.pt``).
 
     ``refine`` > 0 refines each pose by that many steps of direct matching against the run's NeRF-H
     (``renderer`` overrides loading it, for tests), with the run's own matching loss or ``refine_matching``
-    ('feature' or 'photometric').
+    ('feature' or 'photometric'). ``split_rule`` replaces the run's own (:mod:`dfnet.data.splits`).
     """
     from dfnet.models.dfnet import load_dfnet
 
     run = Path(run)
-    run_cfg, data, hw, rule, nerf = _run_settings(run)
+    if load_run(run).stage == "retrieval":  # the nearest training image's pose (dfnet.evaluation.retrieval)
+        if refine:
+            raise ConfigError(f"{run}: a retrieval run has no network to refine with; use --refine 0")
+        from dfnet.evaluation.retrieval import predict_retrieval
+
+        return predict_retrieval(run, split, device=pick_device(str(device) if device is not None else None),
+                                 split_rule=split_rule)
+    info = _load_run(run)
+    data, hw, rule, nerf = info.data, info.input_hw, info.split_rule, info.nerf
     dev = pick_device(str(device) if device is not None else None)
     norm = Normalization.load(run / "normalization.json")
-    scene = apply_split_rule(load_scene(data, normalization=norm), rule)
+    scene = apply_split_rule(load_scene(data, normalization=norm), split_rule or rule)
     frames = load_frames(scene, split, hw).to(dev)
     model = load_dfnet(run, dev)
 
@@ -126,16 +107,16 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
     loss = None
     if refine > 0:
         (apr, loss_t), t_ref = _timed(
-            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, run_cfg, renderer, refine_matching),
+            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, info, renderer, refine_matching),
             dev)
         seconds += t_ref
         apr = apr.double()
         loss = loss_t.double().cpu().numpy()
     raw = norm.raw_from_apr(apr.cpu())
-    gt = np.asarray(scene.world_from_cam[frames.indices], dtype=np.float64)
+    gt = np.asarray(scene.world_from_cam_raw[frames.indices], dtype=np.float64)
     return Predictions(names=frames.names, world_from_cam=raw.numpy(), gt=gt,
                        ms_per_image=1000.0 * seconds / len(frames), loss=loss,
-                       outdoor=scene.format in OUTDOOR_FORMATS)
+                       outdoor=scene.outdoor)
 
 
 def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, refine_matching: str | None = None,
@@ -164,3 +145,28 @@ def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, refine_m
              result["median_t_m"], result["median_r_deg"], result["mean_t_m"], result["mean_r_deg"], result["n"],
              result["ms_per_image"])
     return result
+
+
+def export_poses(
+    run: str | Path,
+    out: str | Path,
+    *,
+    split: str = "test",
+    format: PoseFormat = "12col",
+    gt_out: str | Path | None = None,
+    refine: int = 0,
+) -> list[Path]:
+    """Predict ``split`` with the run's model and write the poses (and optionally the ground truth) as ``format``.
+
+    Returns the written paths (predictions first).
+    """
+    p = predict_split(Path(run), split, refine=refine)
+    gt = np.asarray(p.gt, dtype=np.float64)
+    header = (f"dfnet export-poses {run} --split {split} --refine {refine}: camera-to-world, raw dataset frame "
+              f"(metres, OpenCV camera axes)")
+    paths = [export_predictions(out, p.names, p.world_from_cam, gt, format, loss=p.loss, header=header)]
+    if gt_out is not None:
+        paths.append(export_predictions(gt_out, p.names, gt, None, format,
+                                        header=f"ground truth of split {split} of the run {run}'s dataset"))
+    log.info("wrote %d poses of split %s to %s", len(gt), split, paths[0])
+    return paths

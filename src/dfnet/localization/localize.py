@@ -23,18 +23,9 @@ from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 from dfnet.geometry import quaternion_from_matrix
 from dfnet.localization.refine import RefineConfig, RefineResult, orthonormal_pose, refine_config_for_run, refine_poses
-from dfnet.training.finetune import dfnet_input_hw
-from dfnet.training.runstate import read_run_config
+from dfnet.runs import load_run
 
 log = logging.getLogger(__name__)
-
-def _find(cfg: dict, *keys: str):
-    for d in (cfg, cfg.get("config", {})):
-        for k in keys:
-            if d.get(k) is not None:
-                return d[k]
-    return None
-
 
 @dataclass(frozen=True)
 class Localization:
@@ -71,21 +62,20 @@ class RunLocalizer:
         from dfnet.models.dfnet import load_dfnet
 
         self.run = Path(run)
-        self.cfg = read_run_config(self.run)
-        if self.cfg.get("stage") not in ("dfnet", "finetune"):
-            raise ConfigError(f"{run}: expected a DFNet or DFNet_dm run, found a {self.cfg.get('stage')!r} run")
+        self.info = load_run(self.run, "dfnet", "finetune")
+        """The run's record (:class:`dfnet.runs.DfnetRun` or :class:`dfnet.runs.FinetuneRun`)."""
         self.device = pick_device(str(device) if device is not None else None)
-        self.hw = dfnet_input_hw(self.run, self.cfg)
+        self.hw = self.info.input_hw
         self.normalization = Normalization.load(self.run / "normalization.json")
         self.model = load_dfnet(self.run, self.device)
         self.model.requires_grad_(False)
         self._nerf_run = nerf_run
         self._renderer = None
-        self.refine_config = refine_config or refine_config_for_run(self.cfg, self.hw)
+        self.refine_config = refine_config or refine_config_for_run(self.info)
 
     @property
     def nerf_run(self) -> Path | None:
-        found = self._nerf_run or _find(self.cfg, "nerf_run", "nerf")
+        found = self._nerf_run or self.info.nerf
         return Path(found) if found else None
 
     @property
@@ -105,9 +95,7 @@ class RunLocalizer:
         """(fx, fy, cx, cy) at the run's input size, from the first frame of the run's dataset."""
         from dfnet.data.loading import load_scene
 
-        data = _find(self.cfg, "data")
-        if data is None and isinstance(self.cfg.get("dfnet"), dict):
-            data = self.cfg["dfnet"].get("data")
+        data = self.info.data
         if data is None or not Path(data).exists():
             raise ConfigError(f"{self.run}: its dataset {data!r} is not available; pass --intrinsics fx fy cx cy")
         scene = load_scene(data, normalization=self.normalization)
@@ -146,7 +134,7 @@ def localize_images(
     """
     loc = RunLocalizer(run, device, nerf_run)
     if refine_matching is not None:
-        loc.refine_config = refine_config_for_run(loc.cfg, loc.hw, refine_matching)
+        loc.refine_config = refine_config_for_run(loc.info, refine_matching)
     hw = loc.hw
     base_k = None if intrinsics is not None else loc.default_intrinsics()
     want_loss = with_loss or refine > 0

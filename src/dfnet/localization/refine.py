@@ -25,6 +25,7 @@ from torch import Tensor
 from dfnet.data.images import scale_intrinsics
 from dfnet.geometry import compose, pivot_update, project_to_so3, se3_exp
 from dfnet.localization.matching import MatchingConfig, extract_features, low_res_hw, matching_loss, render_for_matching
+from dfnet.runs import DfnetRun, FinetuneRun
 
 log = logging.getLogger(__name__)
 
@@ -36,21 +37,16 @@ class RefineConfig:
     lr_rot: float = 0.01
     """Adam learning rate of the rotation part of the update (radians); NeFeS used 0.01."""
     lr_trans: float = 0.03
-    """Adam learning rate of the translation part (APR-frame metres). NeFeS used 0.1. Measured on the synthetic
-    room (``bench/dm.py``, 10 test frames): about the camera centre, 0.1 moved the translation faster at N = 10
-    but drifted by N = 30 and 0.003 barely moved; with the pivot update, 0.03 beat 0.01 (DFNet_dm, N = 30:
-    0.236 m / 3.28 deg against 0.271 / 3.86 from 0.351 / 6.52)."""
+    """Adam learning rate of the translation part (APR-frame metres). NeFeS used 0.1; 0.03 won with the pivot
+    update on the synthetic room (docs/benchmarks.md, "Measurements behind the defaults")."""
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     """What the loss compares (the same as DFNet_dm's fine-tuning)."""
     keep_best: bool = True
     """Return the lowest-loss pose seen rather than the last one."""
     pivot: bool = True
     """Rotate about the median rendered depth of the start pose instead of the camera centre (needs a
-    renderer with ``median_depth``; others turn about the centre). Measured with
-    ``python -m bench.dm --refine-only --refine-frames 50 --refine-steps 10 50`` (median of 50 test frames,
-    N = 50): from DFNet_dm 0.337 m / 7.27 deg -> 0.232 / 5.32 with the pivot against 0.298 / 6.03 about the
-    centre (0.01 / 0.01); from DFNet 0.334 / 7.16 -> 0.280 / 6.93 against 0.287 / 5.92. The pivot
-    reaches the lower matching loss in every setting."""
+    renderer with ``median_depth``; others turn about the centre). The two updates are compared in the
+    refinement tables of docs/benchmarks.md, section ``dm``."""
 
 
 @dataclass(frozen=True)
@@ -65,17 +61,15 @@ class RefineResult:
     """(B,) matching loss at the (SVD-projected) starting poses."""
 
 
-def refine_config_for_run(cfg: dict, hw: tuple[int, int], matching: str | None = None) -> RefineConfig:
-    """The refinement a run's ``config.json`` implies: a DFNet_dm run refines with its own matching; a
-    DFNet run with L_dm on the finest level at its own render size (``render_hw`` / ``input_hw``).
-    ``matching`` ('feature' or 'photometric') replaces the kind of loss, at the same render size."""
-    c = cfg.get("config", {})
-    if cfg.get("stage") == "finetune":
-        mc = MatchingConfig(matching=c["matching"], cosine=c["cosine"], levels=tuple(c["levels"]),
-                            render_scale=float(c["render_scale"]))
+def refine_config_for_run(run: DfnetRun | FinetuneRun, matching: str | None = None) -> RefineConfig:
+    """The refinement a run implies: a DFNet_dm run refines with its own matching; a DFNet run with L_dm
+    on the finest level at its own render size (``render_hw`` / ``input_hw``). ``matching`` ('feature' or
+    'photometric') replaces the kind of loss, at the same render size."""
+    if isinstance(run, FinetuneRun):
+        mc = MatchingConfig(matching=run.option("matching"), cosine=run.option("cosine"),
+                            levels=tuple(run.option("levels")), render_scale=float(run.option("render_scale")))
     else:
-        render_hw = c.get("render_hw")
-        mc = MatchingConfig(render_scale=float(render_hw[0]) / hw[0] if render_hw else 0.25)
+        mc = MatchingConfig(render_scale=run.render_hw[0] / run.input_hw[0])
     if matching is not None:
         mc = dataclasses.replace(mc, matching=matching)
     return RefineConfig(matching=mc)

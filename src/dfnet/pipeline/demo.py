@@ -7,10 +7,15 @@ unlabeled sequence (the ``clean`` protocol); evaluate every model on the test se
 DFNet_dm also with test-time refinement; write the report. The baseline is not refined: its feature heads
 are never trained (no feature loss), so matching its features against renders measures nothing.
 
-The baseline and DFNet get the same number of minutes. On CPU the baseline has one core and DFNet both
-(DFNet is the one on the critical path: it waits for NeRF-H, DFNet_dm waits for it); the baseline stops
-early, its validation error flat for ``early_stop_patience`` epochs, well inside its minutes, so more
-cores would only have ended it sooner.
+Every stage stops on a count, never on a clock: NeRF-H and NeRF-W on optimiser steps, the baseline, DFNet
+and DFNet_dm on epochs (the baseline and DFNet also stop early on their validation loss, which is as
+deterministic as the rest). So one machine prints the same numbers on every run, whatever else it is
+doing and however the side-by-side jobs are scheduled (each job has its own seeds and one thread); only
+the wall-clock times, which are reported, change. The counts are calibrated so that the 'full' preset
+takes at most 10 minutes of pipeline on 2 CPU cores (docs/benchmarks.md, section demo, has the times).
+
+The baseline and DFNet get about the same training time: on CPU the baseline has one core beside NeRF-H
+and DFNet both (DFNet is on the critical path: it waits for NeRF-H, and DFNet_dm waits for it).
 """
 
 from __future__ import annotations
@@ -22,43 +27,45 @@ from functools import partial
 from pathlib import Path
 from typing import Literal
 
+from dfnet.config import Config
 from dfnet.pipeline.parallel import run_side_by_side, side_by_side_possible
 from dfnet.pipeline.stages import Stage, run_stages
 
 
 @dataclass(frozen=True)
-class DemoConfig:
+class DemoConfig(Config):
     """Sizes and budgets of the demo."""
+
+    LABEL = "demo"
 
     height: int = 120
     """Synthetic scene image height (pixels)."""
     width: int = 160
     """Synthetic scene image width (pixels)."""
     n_train: int = 300
-    """Training frames. Fewer than a 7-Scenes sequence's 1000: the demo's trainings then run enough epochs in
-    their minutes, and a sparse map is where random view synthesis pays (4 CPU-minutes each, one thread,
-    DFNet / baseline median t / r: 0.657 m / 14.4 deg against 0.618 / 16.4 on 300 frames; on 1000 frames,
-    with RVS then refreshed every 2 epochs, 0.74 / 14.5 against 0.59 / 12.3)."""
+    """Training frames. Fewer than a 7-Scenes sequence's 1000, so that the trainings run enough epochs within
+    the demo's time; a sparse map is also where random view synthesis pays (docs/benchmarks.md,
+    "Measurements behind the defaults")."""
     n_test: int = 100
+    """Test frames (the evaluated sequence)."""
     n_unlabeled: int = 100
+    """Unlabeled frames DFNet_dm fine-tunes on."""
     unlabeled_walk: Literal["route", "test"] = "route"
-    """Walk of the unlabeled sequence DFNet_dm fine-tunes on (``make_scene``'s ``unlabeled_walk``). 'test'
-    covers the test frames' area (on the 1000-frame scene, fine-tuning toward those frames' true poses reaches
-    0.68x / 0.62x DFNet's test median, against 0.96x for 'route'); one demo run with it is in the benchmarks
-    (section demo-unl-test: DFNet_dm's translation below DFNet's, its rotation not)."""
-    nerf_minutes: float = 3.0
-    """NeRF-H training budget (on CPU one core, beside the baseline: about as many steps as 1.9 minutes on
-    two threads)."""
-    nerfw_minutes: float = 0.5
-    """Budget of the frame-code NeRF-W shown beside NeRF-H in the report (0: skip it); trained after NeRF-H,
-    on its core."""
-    apr_minutes: float = 3.75
-    """Budget of the baseline and of DFNet each (the same). On CPU the baseline's is CPU time on its one core
-    (it stops early, after about 3.4 minutes), DFNet's wall time with every core (about 6 one-core minutes
-    of training: DFNet / baseline median translation went from 1.02 at 5 one-core minutes to 0.85 at 6,
-    one run each; two fresh-clone demos with this layout gave 0.86 and 0.94)."""
-    finetune_minutes: float = 0.75
-    """DFNet_dm fine-tuning budget (the held-out matching loss was lowest at about half a minute of 1)."""
+    """Walk of the unlabeled sequence DFNet_dm fine-tunes on (``make_scene``'s ``unlabeled_walk``): 'test'
+    covers the test frames' area, 'route' is another revisit of the training route (docs/benchmarks.md,
+    sections dm-ceiling and demo-unl-test)."""
+    nerf_steps: int = 4000
+    """NeRF-H optimiser steps (on CPU on one core, beside the baseline)."""
+    nerfw_steps: int = 600
+    """Steps of the frame-code NeRF-W shown beside NeRF-H in the report (0: skip it); on CPU it takes the
+    first core that frees up."""
+    baseline_epochs: int = 90
+    """Epoch cap of the PoseNet-style baseline (it usually stops earlier, its validation loss flat for the
+    preset's ``early_stop_patience`` epochs); about DFNet's training time on one core."""
+    dfnet_epochs: int = 30
+    """DFNet epochs (render pairs, triplet mining and random view synthesis, refreshed every ``rvs_every``)."""
+    finetune_epochs: int = 3
+    """DFNet_dm epochs over the unlabeled frames that are not held out for checkpoint selection."""
     refine_steps: int = 10
     """Test-time refinement steps per image."""
     report_renders: bool = True
@@ -67,39 +74,77 @@ class DemoConfig:
 
 DEMO_PRESETS: dict[str, DemoConfig] = {
     "full": DemoConfig(),
-    "quick": DemoConfig(height=48, width=64, n_train=40, n_test=16, n_unlabeled=16, nerf_minutes=0.3,
-                        nerfw_minutes=0.1, apr_minutes=0.15, finetune_minutes=0.1, refine_steps=2, report_renders=True),
+    "quick": DemoConfig(height=48, width=64, n_train=40, n_test=16, n_unlabeled=16, nerf_steps=400,
+                        nerfw_steps=100, baseline_epochs=20, dfnet_epochs=5, finetune_epochs=2, refine_steps=2,
+                        report_renders=True),
 }
-"""'full' (about 10 minutes of pipeline on 2 CPU cores) and 'quick' (the test suite's run, under 2 minutes)."""
+"""'full' (at most 10 minutes of pipeline on 2 CPU cores) and 'quick' (the test suite's run, the whole
+pipeline at toy size)."""
 
 
 def _eval_keys(m: dict) -> dict:
     return {k: m[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "n", "ms_per_image")}
 
 
+def _resumable(run_dir: Path, resume: bool) -> bool:
+    return resume and (run_dir / "checkpoint.pt").is_file()
+
+
+def _finished(apr_run: Path) -> bool:
+    metrics = apr_run / "metrics.json"
+    return metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
+
+
+def _evaluate_all(runs: dict[str, Path], refine_steps: int, device: str | None) -> dict:
+    """Evaluate every run on the test split, all but the baseline also refined; label -> metrics."""
+    from dfnet.evaluation.run_eval import evaluate_run
+
+    evals: dict[str, tuple[Path, int]] = {}  # label -> (run, refinement steps), in the table's order
+    for label, run_dir in runs.items():
+        evals[label] = (run_dir, 0)
+        if label != "baseline" and refine_steps > 0:
+            evals[f"{label}+refine{refine_steps}"] = (run_dir, refine_steps)
+    slow_first = sorted(evals, key=lambda label: -evals[label][1])  # so that two workers finish together
+    jobs = [partial(evaluate_run, evals[label][0], "test", refine=evals[label][1], device=device)
+            for label in slow_first]
+    done = run_side_by_side(jobs, threads=1, workers=2 if side_by_side_possible(device) else 1)
+    got = dict(zip(slow_first, done, strict=True))
+    return {label: _eval_keys(got[label]) for label in evals}
+
+
+def _estimates(cfg: DemoConfig) -> dict[str, float]:
+    """Rough seconds per stage on 2 CPU cores, for the progress line's ETA only (nothing stops on them)."""
+    px = (cfg.height * cfg.width) / (120 * 160)
+    train = cfg.n_train * 0.9  # the rest is held out for validation
+    nerf_s = 0.04 * (cfg.nerf_steps + cfg.nerfw_steps)
+    baseline_s = 0.009 * train * cfg.baseline_epochs * 0.6  # it usually stops early
+    return {"scene": 2 + 10 * px * (cfg.n_train + cfg.n_test + cfg.n_unlabeled) / 500,
+            "nerf": 10 + max(nerf_s, baseline_s),
+            "apr": 10 + 0.027 * train * cfg.dfnet_epochs,
+            "dfnet_dm": 10 + 0.1 * cfg.n_unlabeled * cfg.finetune_epochs,
+            "eval": 10 + 0.05 * px * cfg.n_test * cfg.refine_steps,
+            "report": 10}
+
+
 def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
+    from dfnet.config import preset
     from dfnet.data.synthetic import make_scene
     from dfnet.evaluation.report import write_report
-    from dfnet.evaluation.run_eval import evaluate_run
     from dfnet.training.dfnet import train_dfnet
-    from dfnet.training.dfnet_config import preset as apr_preset
+    from dfnet.training.dfnet_config import PRESETS as DFNET_PRESETS
     from dfnet.training.finetune import finetune
     from dfnet.training.finetune_config import PRESETS as FT_PRESETS
     from dfnet.training.nerf import train_nerf
-    from dfnet.training.nerf_config import preset as nerf_preset
+    from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
     scene, nerf, nerfw, base, dfn, dm = (out / n for n in ("scene", "nerf", "nerf_w", "baseline", "dfnet",
                                                            "dfnet_dm"))
-    apr = apr_preset("synthetic", minutes=cfg.apr_minutes)
-    baseline_cfg = dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False)
-    ft_cfg = dataclasses.replace(FT_PRESETS["cpu"], minutes=cfg.finetune_minutes)
-
-    def resumable(run_dir: Path, resume: bool) -> bool:
-        return resume and (run_dir / "checkpoint.pt").is_file()
-
-    def finished(apr_run: Path) -> bool:
-        metrics = apr_run / "metrics.json"
-        return metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
+    # counts only: every time budget of the presets is switched off (``override`` keeps a None, so replace)
+    nerf_cfg = dataclasses.replace(preset(NERF_PRESETS, "synthetic"), steps=cfg.nerf_steps, minutes=None)
+    nerfw_cfg = dataclasses.replace(nerf_cfg, steps=cfg.nerfw_steps, appearance="frame")
+    apr = dataclasses.replace(preset(DFNET_PRESETS, "synthetic"), epochs=cfg.dfnet_epochs, minutes=None)
+    baseline_cfg = dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False, epochs=cfg.baseline_epochs)
+    ft_cfg = dataclasses.replace(preset(FT_PRESETS, "cpu"), epochs=cfg.finetune_epochs, minutes=None)
 
     def make(resume: bool) -> dict:
         if not (scene / "TrainSplit.txt").is_file():
@@ -111,62 +156,47 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         together = side_by_side_possible(device)
         # a NeRF run writes model.pt at every periodic checkpoint, so only its own resume knows whether it is
         # done (resuming a finished one returns at once); a DFNet run's metrics.json also ends an interrupted run
-        jobs = [partial(train_nerf, scene, nerf, nerf_preset("synthetic", minutes=cfg.nerf_minutes),
-                        resume=resumable(nerf, resume), device=device, progress=progress and not together)]
-        if not finished(base):
-            config = dataclasses.replace(baseline_cfg, budget_clock="process") if together else baseline_cfg
-            jobs.append(partial(train_dfnet, scene, None, base, config, resume=resumable(base, resume), device=device,
+        jobs = [partial(train_nerf, scene, nerf, nerf_cfg, resume=_resumable(nerf, resume), device=device,
+                        progress=progress and not together)]
+        if not _finished(base):
+            jobs.append(partial(train_dfnet, scene, None, base, baseline_cfg, resume=_resumable(base, resume),
+                                device=device, progress=progress and not together))
+        if cfg.nerfw_steps > 0:  # last: on CPU it waits for a free core
+            jobs.append(partial(train_nerf, scene, nerfw, nerfw_cfg, resume=_resumable(nerfw, resume), device=device,
                                 progress=progress and not together))
-        if cfg.nerfw_minutes > 0:  # last: on CPU it waits for a free core
-            jobs.append(partial(train_nerf, scene, nerfw,
-                                nerf_preset("synthetic", minutes=cfg.nerfw_minutes, appearance="frame"),
-                                resume=resumable(nerfw, resume), device=device, progress=progress and not together))
         run_side_by_side(jobs, threads=1, workers=2 if together else 1)
-        return {"nerf": str(nerf), "baseline": str(base), "nerf_w": str(nerfw) if cfg.nerfw_minutes > 0 else None,
+        return {"nerf": str(nerf), "baseline": str(base), "nerf_w": str(nerfw) if cfg.nerfw_steps > 0 else None,
                 "side_by_side": together}
 
     def dfnet_stage(resume: bool) -> dict:
-        train_dfnet(scene, nerf, dfn, apr, resume=resumable(dfn, resume), device=device, progress=progress)
+        train_dfnet(scene, nerf, dfn, apr, resume=_resumable(dfn, resume), device=device, progress=progress)
         return {"path": str(dfn)}
 
     def dm_stage(resume: bool) -> dict:
-        finetune(dfn, nerf, f"{scene}:unlabeled", dm, ft_cfg, resume=resumable(dm, resume), device=device,
+        finetune(dfn, nerf, f"{scene}:unlabeled", dm, ft_cfg, resume=_resumable(dm, resume), device=device,
                  progress=progress)
         return {"path": str(dm)}
 
     def evaluate(resume: bool) -> dict:
-        evals: dict[str, tuple[Path, int]] = {}  # label -> (run, refinement steps), in the table's order
-        for label, run_dir in (("baseline", base), ("dfnet", dfn), ("dfnet_dm", dm)):
-            evals[label] = (run_dir, 0)
-            if label != "baseline" and cfg.refine_steps > 0:
-                evals[f"{label}+refine{cfg.refine_steps}"] = (run_dir, cfg.refine_steps)
-        slow_first = sorted(evals, key=lambda label: -evals[label][1])  # so that two workers finish together
-        jobs = [partial(evaluate_run, evals[label][0], "test", refine=evals[label][1], device=device)
-                for label in slow_first]
-        done = run_side_by_side(jobs, threads=1, workers=2 if side_by_side_possible(device) else 1)
-        got = dict(zip(slow_first, done, strict=True))
-        return {label: _eval_keys(got[label]) for label in evals}
+        return _evaluate_all({"baseline": base, "dfnet": dfn, "dfnet_dm": dm}, cfg.refine_steps, device)
 
     def report(resume: bool) -> dict:
-        runs = [base, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_minutes > 0 else [])
+        runs = [base, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_steps > 0 else [])
         path = write_report(runs, out / "report", renders=cfg.report_renders,
                             title="dfnet demo: the synthetic room")
         return {"path": str(path), "html": str(Path(path).with_suffix(".html"))}
 
-    scale = (cfg.height * cfg.width) / (120 * 160)
+    eta = _estimates(cfg)
     stages = [
-        Stage("scene", "generate the synthetic scene", 10 * scale + 2, make, scene / "TrainSplit.txt"),
-        Stage("nerf", "train NeRF-H" + (", a frame-code NeRF-W" if cfg.nerfw_minutes > 0 else "")
-              + " and the PoseNet-style baseline (side by side on CPU)",
-              max(cfg.nerf_minutes + cfg.nerfw_minutes, cfg.apr_minutes) * 60 + 10, maps_and_baseline,
+        Stage("scene", "generate the synthetic scene", eta["scene"], make, scene / "TrainSplit.txt"),
+        Stage("nerf", "train NeRF-H" + (", a frame-code NeRF-W" if cfg.nerfw_steps > 0 else "")
+              + " and the PoseNet-style baseline (side by side on CPU)", eta["nerf"], maps_and_baseline,
               nerf / "model.pt"),
-        Stage("apr", "train DFNet (render pairs, triplet mining, RVS)", cfg.apr_minutes * 60 + 10, dfnet_stage,
-              dfn / "model.pt"),
-        Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", cfg.finetune_minutes * 60 + 5, dm_stage,
+        Stage("apr", "train DFNet (render pairs, triplet mining, RVS)", eta["apr"], dfnet_stage, dfn / "model.pt"),
+        Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", eta["dfnet_dm"], dm_stage,
               dm / "model.pt"),
-        Stage("eval", "evaluate every model (with and without refinement)", 10 + 45 * scale * cfg.refine_steps / 10,
-              evaluate),
-        Stage("report", "write the report", 10, report),
+        Stage("eval", "evaluate every model (with and without refinement)", eta["eval"], evaluate),
+        Stage("report", "write the report", eta["report"], report),
     ]
     return stages
 
@@ -177,15 +207,28 @@ class DemoResult:
     results: dict[str, dict]
     """Method -> evaluation metrics."""
     report: Path
+    oracle: dict | None = None
+    """The nearest-training-camera oracle on the test sequence (:func:`dfnet.evaluation.oracle.oracle_summary`)."""
 
 
-def summary_table(results: dict[str, dict]) -> str:
+def summary_table(results: dict[str, dict], oracle: dict | None = None) -> str:
+    """The printed results table; ``oracle`` (the nearest-training-camera bound) as its last row."""
     lines = [f"{'method':<22} {'median t (m)':>12} {'median r (deg)':>14} {'5cm/5deg':>9} {'ms/img':>8}",
              "-" * 69]
-    for name, m in results.items():
+    rows = {**results, **({"oracle (nearest train)": oracle} if oracle is not None else {})}
+    for name, m in rows.items():
+        ms = f"{m['ms_per_image']:>8.1f}" if "ms_per_image" in m else f"{'-':>8}"
         lines.append(f"{name:<22} {m['median_t_m']:>12.3f} {m['median_r_deg']:>14.2f} "
-                     f"{100 * m['acc']['5cm_5deg']:>8.1f}% {m['ms_per_image']:>8.1f}")
+                     f"{100 * m['acc']['5cm_5deg']:>8.1f}% {ms}")
     return "\n".join(lines)
+
+
+def scene_oracle(scene: Path) -> dict:
+    """The nearest-training-camera oracle of a scene's test sequence (ground truth: the bound of retrieval)."""
+    from dfnet.data.loading import load_scene
+    from dfnet.evaluation.oracle import oracle_summary
+
+    return oracle_summary(load_scene(scene), "test")
 
 
 def run_demo(out: str | Path, config: DemoConfig = DEMO_PRESETS["full"], *, device: str | None = None,
@@ -194,4 +237,5 @@ def run_demo(out: str | Path, config: DemoConfig = DEMO_PRESETS["full"], *, devi
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = run_stages(demo_stages(out, config, device, progress), out / "state.json", echo)
-    return DemoResult(out=out, results=results["eval"], report=Path(results["report"]["path"]))
+    return DemoResult(out=out, results=results["eval"], report=Path(results["report"]["path"]),
+                      oracle=scene_oracle(out / "scene"))

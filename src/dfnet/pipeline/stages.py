@@ -1,14 +1,16 @@
 """A resumable sequence of pipeline stages with stage-level progress and an ETA.
 
-Each finished stage is recorded in ``state.json`` (written atomically) with its wall time and a small
-JSON result; a rerun skips recorded stages, and a stage that was interrupted is called again with
-``resume=True`` so its trainer continues from its own checkpoint.
+Each finished stage is recorded in ``state.json`` (written atomically) with its wall time, its CPU time
+(this process and the worker processes it waited for) and a small JSON result; a rerun skips recorded
+stages, and a stage that was interrupted is called again with ``resume=True`` so its trainer continues
+from its own checkpoint.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import resource
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +36,12 @@ class Stage:
     """What the stage writes; a stage recorded as done whose output has since disappeared runs again."""
 
 
+def cpu_seconds() -> float:
+    """User + system CPU time of this process and of its finished child processes."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _fmt(seconds: float) -> str:
     seconds = max(0, int(round(seconds)))
     return f"{seconds // 60:d}:{seconds % 60:02d}"
@@ -56,11 +64,11 @@ def run_stages(stages: list[Stage], state_path: Path, echo: Callable[[str], None
         resume = rec.get("status") == "started"
         state[stage.name] = {"status": "started"}
         atomic_write_json(state_path, state)
-        t0 = time.monotonic()
+        t0, c0 = time.monotonic(), cpu_seconds()
         result = stage.run(resume)
-        seconds = time.monotonic() - t0
+        seconds, cpu = time.monotonic() - t0, cpu_seconds() - c0
         spent_ratio = 0.5 * spent_ratio + 0.5 * (seconds / max(stage.estimate_s, 1e-3))
-        state[stage.name] = {"status": "done", "seconds": seconds, "result": result}
+        state[stage.name] = {"status": "done", "seconds": seconds, "cpu_seconds": cpu, "result": result}
         atomic_write_json(state_path, state)
         results[stage.name] = result
         echo(f"[{i}/{len(stages)}] {stage.title}: finished in {_fmt(seconds)}")

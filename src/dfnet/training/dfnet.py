@@ -15,12 +15,11 @@ Run folder: ``config.json`` (resolved options), ``normalization.json`` (from the
 from __future__ import annotations
 
 import logging
-import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
-from tqdm import tqdm
 
 from dfnet.atomic import atomic_write_json
 from dfnet.checkpoint import load_checkpoint, save_checkpoint
@@ -31,25 +30,23 @@ from dfnet.data.splits import apply_split_rule
 from dfnet.errors import ConfigError
 from dfnet.geometry import perturb_poses
 from dfnet.models.dfnet import build_dfnet, model_payload
-from dfnet.training.dfnet_config import PRESETS, DfnetConfig, preset
+from dfnet.runs import DfnetRun, load_run, write_run
+from dfnet.training.dfnet_config import PRESETS, DfnetConfig
 from dfnet.training.dfnet_step import LoopState, TrainData, train_step, validate
 from dfnet.training.dfnet_views import carve_validation, render_views
-from dfnet.training.distributed import any_rank, barrier, init_distributed, sync_batchnorm
-from dfnet.training.runstate import Every, StopRequest, read_run_config, rng_state, set_rng_state, write_run_config
+from dfnet.training.distributed import DistContext, barrier, init_distributed, sync_batchnorm
+from dfnet.training.loop import Budget, Loop, Progress, rng_state, set_rng_state, start_run
 
 log = logging.getLogger(__name__)
 
-__all__ = ["PRESETS", "DfnetConfig", "preset", "train_dfnet"]
+__all__ = ["PRESETS", "DfnetConfig", "train_dfnet"]
 
 
-def _resolve_config(out: Path, config: DfnetConfig, resume: bool) -> DfnetConfig:
-    if not resume:
-        if (out / "checkpoint.pt").exists():
-            raise ConfigError(f"{out}: already holds a DFNet run; pass resume=True (--resume) or another --out")
+def _resolve_config(out: Path, config: DfnetConfig, resuming: bool) -> DfnetConfig:
+    """``config``, or when resuming the run's saved options with ``epochs`` and ``minutes`` from ``config``."""
+    if not resuming:
         return config
-    if not (out / "checkpoint.pt").is_file():
-        raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
-    saved = DfnetConfig.from_dict(read_run_config(out, "dfnet")["config"])
+    saved = DfnetConfig.from_dict(load_run(out, "dfnet").config)
     return DfnetConfig.from_dict({**saved.to_dict(), "epochs": config.epochs, "minutes": config.minutes})
 
 
@@ -86,16 +83,6 @@ def _refresh_rvs(renderer, d: TrainData, cfg: DfnetConfig, g: torch.Generator) -
     d.rvs_images = render_views(renderer, poses, d.intrinsics, d.hist, cfg.input_hw, cfg.render_hw, cfg.render_batch)
 
 
-def _save(out: Path, model, opt, sched, st: LoopState, g: torch.Generator, d: TrainData, cfg) -> None:
-    payload: dict[str, Any] = {
-        "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
-        "loop": st.to_dict(), "generator": g.get_state(), "rng": rng_state(), "config": cfg.to_dict(),
-    }
-    if d.rvs_images is not None:
-        payload["rvs_images"], payload["rvs_poses"] = d.rvs_images.cpu(), d.rvs_poses.cpu()
-    save_checkpoint(out / "checkpoint.pt", payload)
-
-
 def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, cfg, write: bool = True) -> bool:
     """Validation, LR schedule, selection and early stopping; True when training should stop.
     ``write``: save ``model.pt`` (rank 0 only under torchrun; every rank validates identically)."""
@@ -116,139 +103,219 @@ def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, c
     return st.since_best >= cfg.early_stop_patience
 
 
+def _pairs(t: DfnetTraining, bar: Progress) -> torch.Tensor:
+    cache, d, cfg = t.out / "pairs.pt", t.data, t.cfg
+    if cache.is_file():
+        c = load_checkpoint(cache)
+        if c.get("names") == list(t.names) and tuple(c.get("render_hw", ())) == tuple(cfg.render_hw):
+            return c["images"].to(d.images.device)
+    bar.set_description("rendering pairs")
+    imgs = render_views(t.renderer, d.poses, d.intrinsics, d.hist, cfg.input_hw, cfg.render_hw, cfg.render_batch)
+    save_checkpoint(cache, {"images": imgs.cpu(), "names": list(t.names), "render_hw": list(cfg.render_hw)})
+    return imgs
+
+
+def _refresh_rvs(renderer, d: TrainData, cfg: DfnetConfig, g: torch.Generator) -> None:
+    poses = perturb_poses(d.poses.double().cpu(), trans_max=cfg.rvs_trans, rot_max_deg=cfg.rvs_rot_deg,
+                          d_max=cfg.rvs_d_max, generator=g).to(d.poses)
+    d.rvs_poses = poses
+    d.rvs_images = render_views(renderer, poses, d.intrinsics, d.hist, cfg.input_hw, cfg.render_hw, cfg.render_batch)
+
+
+@dataclass
+class DfnetTraining:
+    """The objects of one DFNet run (built by :func:`_setup`); ``st`` is its resumable loop state."""
+
+    out: Path
+    cfg: DfnetConfig
+    ctx: DistContext
+    renderer: Any
+    model: torch.nn.Module
+    opt: torch.optim.Optimizer
+    sched: Any
+    gen: torch.Generator
+    data: TrainData
+    val: tuple[torch.Tensor, torch.Tensor]
+    names: list[str]
+    """Names of the training frames (the validation frames excluded)."""
+    n_val: int
+    st: LoopState
+
+    @property
+    def batch_size(self) -> int:
+        return min(self.cfg.batch_size, len(self.names))
+
+    @property
+    def n_batches(self) -> int:
+        return len(self.names) // self.batch_size
+
+
+def _save(t: DfnetTraining) -> None:
+    payload: dict[str, Any] = {
+        "model": t.model.state_dict(), "optimizer": t.opt.state_dict(), "scheduler": t.sched.state_dict(),
+        "loop": t.st.to_dict(), "generator": t.gen.get_state(), "rng": rng_state(), "config": t.cfg.to_dict(),
+    }
+    if t.data.rvs_images is not None:
+        payload["rvs_images"], payload["rvs_poses"] = t.data.rvs_images.cpu(), t.data.rvs_poses.cpu()
+    save_checkpoint(t.out / "checkpoint.pt", payload)
+
+
+def _write_folder(out: Path, data, nerf_run, cfg: DfnetConfig, scene, frames, tr, va) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    write_run(DfnetRun(path=out, config=cfg.to_dict(), data=Path(data).resolve(),
+                       nerf=None if nerf_run is None else Path(nerf_run).resolve()))
+    scene.normalization.save(out / "normalization.json")
+    atomic_write_json(out / "split.json", {"rule": cfg.split_rule, "train": [frames.names[i] for i in tr],
+                                           "val": [frames.names[i] for i in va]})
+
+
+def _restore(t: DfnetTraining) -> None:
+    ck = load_checkpoint(t.out / "checkpoint.pt", map_location=t.ctx.device)
+    t.model.load_state_dict(ck["model"])
+    t.opt.load_state_dict(ck["optimizer"])
+    t.sched.load_state_dict(ck["scheduler"])
+    t.st = LoopState.from_dict(ck["loop"])
+    t.gen.set_state(ck["generator"])
+    set_rng_state(ck["rng"])
+    if "rvs_images" in ck:
+        t.data.rvs_images, t.data.rvs_poses = ck["rvs_images"].to(t.ctx.device), ck["rvs_poses"].to(t.ctx.device)
+
+
+def _setup(data, nerf_run, out: Path, cfg: DfnetConfig, resuming: bool, renderer, ctx: DistContext) -> DfnetTraining:
+    """Frames (training and validation), run folder, model, optimiser and scheduler, restored when resuming."""
+    device = ctx.device
+    renderer, norm = _renderer_and_normalization(nerf_run, renderer, device, cfg.render_pairs or cfg.rvs)
+    scene = apply_split_rule(load_scene(data, normalization=norm), cfg.split_rule)
+    frames = load_frames(scene, "train", cfg.input_hw)
+    tr, va = carve_validation(len(frames), cfg.val_fraction)
+    f = frames.to(device)
+    d = TrainData(f.images[tr], f.world_from_cam_apr[tr], f.intrinsics[tr], f.histograms[tr])
+    if min(cfg.batch_size, len(tr)) % ctx.world_size:
+        raise ConfigError(f"batch size {min(cfg.batch_size, len(tr))} does not split over {ctx.world_size} processes")
+    if ctx.is_main:
+        _write_folder(out, data, nerf_run, cfg, scene, frames, tr, va)
+    torch.manual_seed(cfg.seed)
+    model = sync_batchnorm(build_dfnet(cfg.arch, cfg.weights).to(device), ctx)
+    for p in model.backbone.features[:cfg.frozen_layers].parameters():  # CPU preset: early blocks stay ImageNet's
+        p.requires_grad_(False)
+    opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=cfg.plateau_factor, patience=cfg.plateau_patience)
+    t = DfnetTraining(out, cfg, ctx, renderer, model, opt, sched, torch.Generator().manual_seed(cfg.seed), d,
+                      (f.images[va], f.world_from_cam_apr[va]), [frames.names[i] for i in tr], len(va), LoopState())
+    if resuming:
+        _restore(t)
+    return t
+
+
+def _render_pairs(t: DfnetTraining, loop: Loop) -> None:
+    """The NeRF-H renders at the training poses: rank 0 renders and caches them, the others read the cache."""
+    r0 = loop.clock()
+    if not t.ctx.is_main:
+        barrier(t.ctx)
+    t.data.pairs = _pairs(t, loop.bar)
+    if t.ctx.is_main:
+        barrier(t.ctx)
+    t.st.render_s += loop.clock() - r0
+
+
+def _start_epoch(t: DfnetTraining, loop: Loop) -> None:
+    """A new batch order, and RVS views refreshed every ``rvs_every`` epochs."""
+    st, cfg = t.st, t.cfg
+    st.perm = torch.randperm(len(t.names), generator=t.gen)
+    if cfg.rvs and st.epoch % cfg.rvs_every == 0 and st.rvs_epoch != st.epoch:
+        loop.bar.set_description("rendering RVS")
+        r0 = loop.clock()
+        _refresh_rvs(t.renderer, t.data, cfg, t.gen)
+        st.render_s += loop.clock() - r0
+        st.rvs_epoch = st.epoch
+    loop.bar.set_description("training")
+
+
+def _batches(t: DfnetTraining, loop: Loop) -> tuple[dict[str, float], int, bool]:
+    """The rest of the epoch's batches, until the epoch ends, a stop signal or the time budget.
+    Returns the summed loss terms, the number of batches done and whether the time ran out."""
+    st, bsz, sums, first, over = t.st, t.batch_size, {}, t.st.batch, False
+    for b in range(st.batch, t.n_batches):
+        idx = st.perm[b * bsz:(b + 1) * bsz].to(t.ctx.device)
+        for k, v in train_step(t.model, t.opt, t.data, idx, t.cfg, t.ctx, st.steps).items():
+            sums[k] = sums.get(k, 0.0) + v
+        st.steps += 1
+        st.batch = b + 1
+        st.elapsed_s = loop.tick(st.steps, st.epoch + st.batch / t.n_batches)
+        over = loop.out_of_time()
+        if loop.stopped or over:
+            break
+        if loop.checkpoint_due():
+            _save(t)
+    return sums, st.batch - first, over
+
+
+def _epoch(t: DfnetTraining, loop: Loop) -> str | None:
+    """One epoch (or the rest of one) and its validation; the stop reason when training ends here."""
+    st = t.st
+    if st.batch == 0:
+        _start_epoch(t, loop)
+    sums, n_done, out_of_time = _batches(t, loop)
+    if loop.stopped:
+        return "interrupted"
+    st.elapsed_s = loop.clock()
+    terms = {f"train_{k}": v / max(1, n_done) for k, v in sums.items()}
+    stopping = _end_epoch(t.out, t.model, t.sched, st, t.val, terms, t.cfg, write=t.ctx.is_main)
+    if st.batch >= t.n_batches:
+        st.epoch, st.batch = st.epoch + 1, 0
+    last = st.history[-1]
+    loop.bar.set_postfix(loss=f"{last.get('train_total', float('nan')):.4f}",
+                         val=f"{last.get('val_loss', float('nan')):.4f}")
+    return "early stop" if stopping else "time budget" if out_of_time else None
+
+
+def _finish(t: DfnetTraining, reason: str) -> None:
+    st = t.st
+    metrics = {"stop_reason": reason, "epochs": st.epoch, "steps": st.steps, "elapsed_s": st.elapsed_s,
+               "render_s": st.render_s, "best_val_loss": st.best_val, "best_epoch": st.best_epoch,
+               "n_train": len(t.names), "n_val": t.n_val, "device": str(t.ctx.device)}
+    atomic_write_json(t.out / "metrics.json", metrics)
+    atomic_write_json(t.out / "history.json", st.history)
+    log.info("DFNet training stopped (%s) after %d epochs, %d steps, %.1f s (%.1f s rendering); best val %.5f",
+             reason, st.epoch, st.steps, st.elapsed_s, st.render_s, st.best_val)
+
+
 def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
-                config: DfnetConfig = PRESETS["7scenes"], resume: bool = False, *,
+                config: DfnetConfig = PRESETS["7scenes"], resume: bool = False, *, force: bool = False,
                 renderer=None, device: str | torch.device | None = None, progress: bool = True) -> Path:
     """Train DFNet (or the baseline) on ``data``'s training split; returns the run folder ``out``.
 
     ``renderer`` overrides ``load_nerf(nerf_run)`` (tests); ``nerf_run`` may be None when neither render
     pairs nor RVS are used. ``resume`` continues ``out`` exactly (the saved options, with ``epochs`` and
-    ``minutes`` taken from ``config``).
+    ``minutes`` taken from ``config``); a folder that already holds a run is refused unless ``resume`` or
+    ``force`` (start afresh) is given.
 
     Under ``torchrun`` every rank draws the same global batch order and RVS poses, computes its shard of
     each batch (``batch_size`` must divide evenly), mines triplets on the gathered global batch, averages
     gradients and synchronises BatchNorm; rank 0 alone writes the run folder and shows the bar.
     """
     out = Path(out)
-    cfg = _resolve_config(out, config, resume)
+    resuming = start_run(out, resume, force, "dfnet")
+    cfg = _resolve_config(out, config, resuming)
     cfg.validate()
     ctx = init_distributed(None if device is None else str(device))
-    device, main = ctx.device, ctx.is_main
-    renderer, norm = _renderer_and_normalization(nerf_run, renderer, device, cfg.render_pairs or cfg.rvs)
-    scene = apply_split_rule(load_scene(data, normalization=norm), cfg.split_rule)
-    frames = load_frames(scene, "train", cfg.input_hw)
-    tr, va = carve_validation(len(frames), cfg.val_fraction)
-    f = frames.to(device)
-    d = TrainData(f.images[tr], f.world_from_cam[tr], f.intrinsics[tr], f.histograms[tr])
-    val = (f.images[va], f.world_from_cam[va])
-    if min(cfg.batch_size, len(tr)) % ctx.world_size:
-        raise ConfigError(f"batch size {min(cfg.batch_size, len(tr))} does not split over {ctx.world_size} processes")
-    if main:
-        out.mkdir(parents=True, exist_ok=True)
-        write_run_config(out, "dfnet", cfg.to_dict(), data=str(Path(data).resolve()),
-                         nerf=None if nerf_run is None else str(Path(nerf_run).resolve()))
-        scene.normalization.save(out / "normalization.json")
-        atomic_write_json(out / "split.json", {"rule": cfg.split_rule, "train": [frames.names[i] for i in tr],
-                                               "val": [frames.names[i] for i in va]})
-
-    torch.manual_seed(cfg.seed)
-    model = sync_batchnorm(build_dfnet(cfg.arch(), cfg.weights).to(device), ctx)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=cfg.plateau_factor, patience=cfg.plateau_patience)
-    g = torch.Generator().manual_seed(cfg.seed)
-    st = LoopState()
-    if resume:
-        ck = load_checkpoint(out / "checkpoint.pt", map_location=device)
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        sched.load_state_dict(ck["scheduler"])
-        st = LoopState.from_dict(ck["loop"])
-        g.set_state(ck["generator"])
-        set_rng_state(ck["rng"])
-        if "rvs_images" in ck:
-            d.rvs_images, d.rvs_poses = ck["rvs_images"].to(device), ck["rvs_poses"].to(device)
-    n_batches = len(tr) // min(cfg.batch_size, len(tr))
-    bsz = min(cfg.batch_size, len(tr))
-    budget = None if cfg.minutes is None else cfg.minutes * 60.0
-    now = time.process_time if cfg.budget_clock == "process" else time.monotonic
-    t0, base = now(), st.elapsed_s
-    every = Every(cfg.checkpoint_every_s)
-    bar = tqdm(total=cfg.epochs, initial=st.epoch, unit="epoch", disable=not (progress and main), dynamic_ncols=True)
+    t = _setup(data, nerf_run, out, cfg, resuming, renderer, ctx)
+    budget = Budget(epochs=cfg.epochs, minutes=cfg.minutes, clock=cfg.budget_clock)
     reason = "epochs"
-
-    def clock() -> float:
-        st.elapsed_s = base + now() - t0
-        return st.elapsed_s
-
-    with StopRequest() as stop:
+    with Loop(budget, ctx, elapsed=t.st.elapsed_s, checkpoint_seconds=cfg.checkpoint_every_s,
+              progress=progress, desc="dfnet") as loop:
+        loop.bar.update(t.st.steps, t.st.epoch, t.st.elapsed_s)
         if cfg.render_pairs:
-            r0 = now()
-            if not main:  # rank 0 renders and caches the pairs, the others read the cache
-                barrier(ctx)
-            d.pairs = _pairs(out, renderer, d, [frames.names[i] for i in tr], cfg, bar)
-            if main:
-                barrier(ctx)
-            st.render_s += now() - r0
-        while st.epoch < cfg.epochs:
-            if st.batch == 0:
-                st.perm = torch.randperm(len(tr), generator=g)
-                if cfg.rvs and st.epoch % cfg.rvs_every == 0 and st.rvs_epoch != st.epoch:
-                    bar.set_description("rendering RVS")
-                    r0 = now()
-                    _refresh_rvs(renderer, d, cfg, g)
-                    st.render_s += now() - r0
-                    st.rvs_epoch = st.epoch
-                bar.set_description("training")
-            sums: dict[str, float] = {}
-            out_of_time, first = False, st.batch
-            for b in range(st.batch, n_batches):
-                idx = st.perm[b * bsz:(b + 1) * bsz].to(device)
-                for k, v in train_step(model, opt, d, idx, cfg, ctx, st.steps).items():
-                    sums[k] = sums.get(k, 0.0) + v
-                st.steps += 1
-                st.batch = b + 1
-                over = budget is not None and clock() >= budget
-                if ctx.enabled:  # every rank takes the same branch
-                    stop.requested, over = any_rank([stop.requested, over], ctx)
-                if stop.requested:
-                    break
-                if over:
-                    out_of_time = True
-                    break
-                if every.due() and main:
-                    _save(out, model, opt, sched, st, g, d, cfg)
-            if stop.requested:
-                reason = "interrupted"
+            _render_pairs(t, loop)
+        while t.st.epoch < cfg.epochs:
+            stop = _epoch(t, loop)
+            if stop is not None:
+                reason = stop
                 break
-            clock()
-            n_done = max(1, st.batch - first)
-            terms = {f"train_{k}": v / n_done for k, v in sums.items()}
-            stopping = _end_epoch(out, model, sched, st, val, terms, cfg, write=main)
-            if st.batch >= n_batches:
-                st.epoch, st.batch = st.epoch + 1, 0
-                bar.update(1)
-            last = st.history[-1]
-            bar.set_postfix(loss=f"{last.get('train_total', float('nan')):.4f}",
-                            val=f"{last.get('val_loss', float('nan')):.4f}", refresh=False)
-            if stopping:
-                reason = "early stop"
-                break
-            if out_of_time:
-                reason = "time budget"
-                break
-        clock()
-        if main:
-            _save(out, model, opt, sched, st, g, d, cfg)
-    bar.close()
-    if not main:
-        barrier(ctx)
-        return out
-    metrics = {"stop_reason": reason, "epochs": st.epoch, "steps": st.steps, "elapsed_s": st.elapsed_s,
-               "render_s": st.render_s, "best_val_loss": st.best_val, "best_epoch": st.best_epoch,
-               "n_train": int(len(tr)), "n_val": int(len(va)), "device": str(device)}
-    atomic_write_json(out / "metrics.json", metrics)
-    atomic_write_json(out / "history.json", st.history)
-    log.info("DFNet training stopped (%s) after %d epochs, %d steps, %.1f s (%.1f s rendering); best val %.5f",
-             reason, st.epoch, st.steps, st.elapsed_s, st.render_s, st.best_val)
+        t.st.elapsed_s = loop.clock()
+        if ctx.is_main:
+            _save(t)
+    if ctx.is_main:
+        _finish(t, reason)
     barrier(ctx)
     return out

@@ -4,26 +4,34 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, replace
+from dataclasses import field as dc_field
 from typing import Any, Literal
 
+from dfnet.config import Config
 from dfnet.data.splits import SplitRule
 from dfnet.errors import ConfigError
-from dfnet.models.dfnet import BackboneName, DFNetArch
+from dfnet.models.dfnet import DFNetArch
 from dfnet.training.losses import PoseLossKind, TripletDistance, TripletMode
+
+ARCH_FIELDS = tuple(f.name for f in dataclasses.fields(DFNetArch))
+"""The network's options (``backbone``, ``width_mult``, ``adapt_channels``, ``feature_channels``): one
+:class:`DFNetArch` in :attr:`DfnetConfig.arch`, flat keys in ``config.json`` and on the command line."""
 
 
 @dataclass(frozen=True)
-class DfnetConfig:
-    """Options of ``dfnet train`` (paper section 3.1 and 3.3, supplementary; defaults: 7-Scenes)."""
+class DfnetConfig(Config):
+    """Options of ``dfnet train`` (paper section 3.1 and 3.3, supplementary; defaults: 7-Scenes).
 
-    backbone: BackboneName = "vgg16"
-    """Backbone: 'vgg16' (the paper) or 'efficientnet_b0' (paper table 7)."""
-    width_mult: float = 1.0
-    """Backbone channel multiplier (1.0 = exact torchvision network; smaller only for the CPU preset)."""
-    adapt_channels: int = 64
-    """Channels after each 1x1 adaptation conv (paper: 64)."""
-    feature_channels: int = 128
-    """Channels of each feature map (paper: 128)."""
+    ``to_dict`` writes the network's options as the flat keys of :data:`ARCH_FIELDS` (the ``config.json``
+    layout every DFNet run has had); ``from_dict`` reads them into ``arch`` (a nested ``arch`` dict works
+    too) and is otherwise strict. ``override`` takes the flat names as well."""
+
+    LABEL = "DFNet training"
+
+    arch: DFNetArch = dc_field(default_factory=DFNetArch)
+    """The network: backbone ('vgg16', the paper, or 'efficientnet_b0', paper table 7), its channel multiplier
+    (1.0 = the exact torchvision network; smaller only for the CPU presets), and the 1x1 adaptation and
+    feature-map channels (paper: 64 and 128)."""
     weights: str = "imagenet"
     """Initial weights: 'imagenet', 'random' or a path to a local state dict."""
     input_hw: tuple[int, int] = (240, 320)
@@ -79,16 +87,16 @@ class DfnetConfig:
     val_fraction: float = 0.1
     """Share of the *training* frames held out (evenly spread) for model selection, LR schedule and early stop."""
     split_rule: SplitRule = "files"
-    """'files' (the dataset's splits) or 'even-odd' (even frames train, odd test; for captures without split files)."""
+    """How the scene's 'train'/'test' splits are made (:mod:`dfnet.data.splits`): its split files, or a rule."""
     render_batch: int = 8
     """Views rendered per renderer call."""
     checkpoint_every_s: float = 120.0
     """Seconds between periodic checkpoints (also written at the end and on SIGINT/SIGTERM)."""
     seed: int = 0
     """Seed of the model initialisation, batch order and RVS draws."""
-
-    def arch(self) -> DFNetArch:
-        return DFNetArch(self.backbone, self.width_mult, self.adapt_channels, self.feature_channels)
+    frozen_layers: int = 0
+    """The first this many layers of the backbone trunk (``features[:k]``) are not trained (0: none, the paper).
+    With ImageNet weights on a CPU this skips the backward pass through the full-resolution blocks."""
 
     def validate(self) -> None:
         if self.triplet != "none" and not self.render_pairs:
@@ -101,51 +109,44 @@ class DfnetConfig:
             raise ConfigError(f"minutes must be positive, got {self.minutes}")
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = super().to_dict()
+        return {**d.pop("arch"), **d}
 
-    @staticmethod
-    def from_dict(d: dict[str, Any]) -> DfnetConfig:
-        names = {f.name for f in dataclasses.fields(DfnetConfig)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ConfigError(f"unknown DFNet training options {unknown}")
-        vals = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return DfnetConfig(**vals)
+    @classmethod
+    def _upgrade(cls, d: dict[str, Any]) -> dict[str, Any]:
+        flat = {k: d.pop(k) for k in ARCH_FIELDS if k in d}
+        if flat:
+            d["arch"] = {**dataclasses.asdict(DFNetArch()), **(d.get("arch") or {}), **flat}
+        return d
+
+    def override(self, **changes: Any) -> DfnetConfig:
+        flat = {k: changes.pop(k) for k in ARCH_FIELDS if changes.get(k) is not None}
+        if flat:
+            changes["arch"] = replace(changes.get("arch") or self.arch, **flat)
+        return super().override(**changes)
 
 
 PRESETS: dict[str, DfnetConfig] = {
     "7scenes": DfnetConfig(),
     "cambridge": DfnetConfig(input_hw=(240, 427), render_hw=(60, 106), rvs_trans=3.0, rvs_rot_deg=7.5,
-                                  rvs_d_max=1.0),
+                             rvs_d_max=1.0),
     # CPU preset: the same VGG16 topology at a quarter of the channels (feature heads at 1/8: 8 -> 16),
     # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (ImageNet
-    # weights exist only for the full width, 12x slower per step: synthetic-imagenet below), schedules scaled
-    # to the few tens of epochs CPU minutes allow, and RVS over
-    # +-0.3 m / +-20 deg: the synthetic test trajectory leaves the training one by more than 7-Scenes' does
-    # (measured at 4 CPU-minutes on the 200-frame scene: 0.77 m / 18.3 deg with these ranges against
-    # 0.85 m / 17.0 deg with 0.2 m / 10 deg). Learning rate 5e-4, not the paper's 1e-4: from random init
-    # the paper's rate under-fits in CPU minutes (1000-frame scene, 4 CPU-minutes, one thread: baseline
-    # 0.59 m / 12.3 deg -> 0.58 m / 9.2 deg, DFNet 0.79 m / 20.0 deg -> 0.74 m / 14.5 deg). RVS refreshed
-    # every 5 epochs: one refresh renders 900 views (about 30 s on one thread), every 2 epochs took a third
-    # of a 4-minute budget.
-    # Exposure jitter (+-1 stop): the test and unlabeled sequences are shot at exposures outside the training
-    # range; measured on the 1000-frame scene, 4 CPU-minutes, baseline 0.81 m / 17.1 deg -> 0.59 m / 12.3 deg.
-    "synthetic": DfnetConfig(width_mult=0.25, adapt_channels=8, feature_channels=16, weights="random",
-                                  input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper", lr=5e-4,
-                                  exposure_jitter=1.0,
-                                  rvs_every=5, rvs_trans=0.3, rvs_rot_deg=20.0, plateau_patience=10,
-                                  early_stop_patience=40, epochs=400,
-                                  minutes=2.0, checkpoint_every_s=30.0),
+    # weights exist only for the full width: synthetic-imagenet below), schedules scaled to the few tens of
+    # epochs CPU minutes allow, RVS over +-0.3 m / +-20 deg (the synthetic test walk leaves the training one
+    # by more than 7-Scenes' does), learning rate 5e-4 (from random init the paper's 1e-4 under-fits in CPU
+    # minutes), RVS refreshed every 5 epochs, and exposure jitter of +-1 stop (the test and unlabeled
+    # sequences are shot at exposures outside the training range). The measurements behind these choices:
+    # docs/benchmarks.md, "Measurements behind the defaults".
+    "synthetic": DfnetConfig(arch=DFNetArch(width_mult=0.25, adapt_channels=8, feature_channels=16),
+                             weights="random", input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper",
+                             lr=5e-4, exposure_jitter=1.0, rvs_every=5, rvs_trans=0.3, rvs_rot_deg=20.0,
+                             plateau_patience=10, early_stop_patience=40, epochs=400, minutes=2.0,
+                             checkpoint_every_s=30.0),
 }
 # The CPU preset with the exact VGG16 (and the paper's 64 / 128 feature-head channels), for ImageNet weights:
 # torchvision's cache, or a local file via --weights (bench.imagenet_vgg16 makes one on a machine that
-# reaches PyPI only). The paper's rate 1e-4: the 5e-4 above is for random init. About 12x the synthetic
-# preset's step time (1 s against 86 ms, batch 4, two threads).
-PRESETS["synthetic-imagenet"] = replace(PRESETS["synthetic"], width_mult=1.0, adapt_channels=64,
-                                        feature_channels=128, weights="imagenet", lr=1e-4)
+# reaches PyPI only). The paper's rate 1e-4: the 5e-4 above is for random init. Much slower per step than
+# the synthetic preset (docs/benchmarks.md, "Measurements behind the defaults").
+PRESETS["synthetic-imagenet"] = PRESETS["synthetic"].override(arch=DFNetArch(), weights="imagenet", lr=1e-4)
 
-
-def preset(name: str, **overrides: Any) -> DfnetConfig:
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
-    return replace(PRESETS[name], **overrides)

@@ -19,8 +19,8 @@ trajectory as a 1-process run at batch B up to floating-point noise:
   (:func:`any_rank`, :func:`all_reduce_sum`), so no rank leaves the loop alone.
 
 Only rank 0 logs, shows progress bars and writes checkpoints (:attr:`DistContext.is_main`).
-Measured on CPU/gloo (``tests/training/test_ddp_stages.py``): max abs weight difference 2 vs 1 processes
-6e-8 (NeRF-H, 4 steps), 4e-7 (DFNet, 3 steps, SGD), 4e-9 (DFNet_dm, 4 steps, SGD).
+``tests/training/test_ddp_stages.py`` compares 2-process and 1-process runs of the stages (the measured
+differences are in docs/benchmarks.md, "Measurements behind the defaults").
 """
 
 from __future__ import annotations

@@ -25,13 +25,14 @@ import dataclasses
 import logging
 import math
 import shutil
-import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import Tensor, nn
 
+from dfnet.atomic import atomic_write_json
 from dfnet.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
@@ -39,12 +40,17 @@ from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import matrix_from_pose12
 from dfnet.localization.matching import MatchingConfig, matching_loss, render_for_matching
 from dfnet.localization.refine import orthonormal_pose
-from dfnet.training.distributed import DistContext, all_reduce_sum, any_rank, barrier, init_distributed
-from dfnet.training.finetune_config import PRESETS, FinetuneConfig, matching_config
-from dfnet.training.runstate import Every, StopRequest, read_run_config, write_run_config
+from dfnet.runs import DfnetRun, FinetuneRun, load_run, write_run
+from dfnet.training.distributed import DistContext, all_reduce_sum, barrier, init_distributed
+from dfnet.training.finetune_config import PRESETS, FinetuneConfig, matching_config, resume_changes
+from dfnet.training.loop import Budget, Loop, start_run
 from dfnet.training.unlabeled import UnlabeledSet, resolve_unlabeled
 
 log = logging.getLogger(__name__)
+
+MAX_SKIPPED = 20
+"""Non-finite steps tolerated before the stage stops with :class:`TrainingDiverged`."""
+
 
 def freeze_batchnorm(model: nn.Module) -> list[nn.Module]:
     """Freeze every BatchNorm of ``model``: affine weights stop training, modules go to eval mode.
@@ -133,32 +139,192 @@ def holdout_loss(model, extractor, renderer, frames: Frames, mc: MatchingConfig,
     return float(torch.cat(losses).mean())
 
 
-def dfnet_input_hw(run: Path, cfg: dict) -> tuple[int, int]:
-    """(H, W) of the images a DFNet (or DFNet_dm) run was trained on, from its config.json."""
-    for d in (cfg, cfg.get("config", {})):
-        for key in ("input_hw", "image_hw", "size_hw", "hw"):
-            if isinstance(d.get(key), list | tuple) and len(d[key]) == 2:
-                return int(d[key][0]), int(d[key][1])
-    raise ConfigError(f"{run}/config.json: no input image size (expected 'input_hw': [H, W])")
-
-
-def _budget_done(config: FinetuneConfig, epoch: int, elapsed: float) -> bool:
-    if config.epochs is not None and epoch >= config.epochs:
-        return True
-    return config.minutes is not None and elapsed >= config.minutes * 60.0
-
-
 def _check_resume(saved: dict, config: FinetuneConfig, out: Path) -> None:
-    fixed = ("matching", "cosine", "levels", "render_scale", "protocol", "paper_skip", "lr", "batch_size",
-             "holdout_every", "max_holdout", "seed")
-    now = asdict(config)
-    diff = [k for k in fixed if k in saved and json_norm(saved[k]) != json_norm(now[k])]
+    before = FinetuneConfig.from_dict(saved)
+    diff = resume_changes(before, config)
     if diff:
-        raise ConfigError(f"{out}: cannot resume with changed options {diff} (saved {[saved[k] for k in diff]})")
+        raise ConfigError(f"{out}: cannot resume with changed options {diff} "
+                          f"(saved {[getattr(before, k) for k in diff]})")
 
 
-def json_norm(v):
-    return list(v) if isinstance(v, tuple | list) else v
+@dataclass
+class FinetuneState:
+    """Everything besides model, optimiser and generator that an exact resume needs (saved flat in checkpoint.pt)."""
+
+    step: int = 0
+    epoch: int = 0
+    pos: int = 0
+    """Next position in ``order``."""
+    elapsed: float = 0.0
+    """Training time so far (the budget's clock, across resumes), seconds."""
+    best: float = math.inf
+    best_step: int = -1
+    stale: int = 0
+    """Selections since the last improvement."""
+    history: list = field(default_factory=list)
+    order: list[int] | None = None
+    """This epoch's frame order (None: not drawn yet)."""
+    skipped: int = 0
+    """Steps skipped for a non-finite loss or gradient."""
+
+    @staticmethod
+    def from_checkpoint(ck: dict) -> FinetuneState:
+        return FinetuneState(**{f.name: ck[f.name] for f in dataclasses.fields(FinetuneState) if f.name in ck})
+
+
+@dataclass
+class Finetuning:
+    """The objects of one fine-tuning run (built by :func:`_setup`)."""
+
+    out: Path
+    config: FinetuneConfig
+    ctx: DistContext
+    model: nn.Module
+    extractor: nn.Module | None
+    renderer: Any
+    opt: torch.optim.Optimizer
+    params: list[Tensor]
+    gen: torch.Generator
+    mc: MatchingConfig
+    frames: Frames
+    holdout: Frames
+    unlabeled: UnlabeledSet
+    state: FinetuneState = field(default_factory=FinetuneState)
+
+
+def _source_run(dfnet_run: Path, config: FinetuneConfig) -> tuple[DfnetRun | FinetuneRun, FinetuneConfig]:
+    """The run to fine-tune, and ``config`` with ``render_scale`` resolved from it when left None."""
+    src = load_run(dfnet_run, "dfnet", "finetune")
+    if config.render_scale is None:
+        scale = float(src.option("render_scale")) if isinstance(src, FinetuneRun) else (
+            src.render_hw[0] / src.input_hw[0])
+        config = dataclasses.replace(config, render_scale=scale)
+    if config.split_rule is None:
+        config = dataclasses.replace(config, split_rule=src.split_rule)
+    return src, config
+
+
+def trainable_models(dfnet_run: str | Path, config: FinetuneConfig, device) -> tuple[nn.Module | None, nn.Module,
+                                                                                     list[Tensor]]:
+    """What fine-tuning a DFNet run trains: the frozen feature extractor G (None for photometric matching),
+    the model F (BatchNorm frozen, in train mode) and F's trainable parameters."""
+    from dfnet.models.dfnet import load_dfnet
+
+    extractor = load_dfnet(dfnet_run, device) if config.matching == "feature" else None
+    if extractor is not None:
+        freeze(extractor)
+    model = load_dfnet(dfnet_run, device)
+    model.train()
+    freeze_batchnorm(model)
+    return extractor, model, [p for p in model.parameters() if p.requires_grad]
+
+
+def _setup(src: DfnetRun | FinetuneRun, nerf_run: Path, unlabeled, out: Path, config: FinetuneConfig,
+           ctx: DistContext) -> Finetuning:
+    """The unlabeled frames, the models, optimiser and generator of a fresh run."""
+    norm = Normalization.load(src.path / "normalization.json")
+    data = resolve_unlabeled(unlabeled, norm, src.input_hw, config.protocol, config.split_rule, config.paper_skip,
+                             config.holdout_every, config.max_holdout)
+    from dfnet.models.nerfh import load_nerf
+
+    renderer = load_nerf(nerf_run, ctx.device)
+    freeze(renderer)
+    extractor, model, params = trainable_models(src.path, config, ctx.device)
+    opt = torch.optim.Adam(params, lr=config.lr)
+    gen = torch.Generator().manual_seed(config.seed)
+    return Finetuning(out, config, ctx, model, extractor, renderer, opt, params, gen, matching_config(config),
+                      data.train.to(ctx.device), data.holdout.to(ctx.device), data)
+
+
+def _restore(t: Finetuning) -> None:
+    ck = load_checkpoint(t.out / "checkpoint.pt", map_location=t.ctx.device)
+    _check_resume(ck["config"], t.config, t.out)
+    t.model.load_state_dict(ck["model"])
+    freeze_batchnorm(t.model)
+    t.opt.load_state_dict(ck["optimizer"])
+    t.gen.set_state(ck["generator"])
+    t.state = FinetuneState.from_checkpoint(ck)
+    log.info("%s: resuming at step %d (epoch %d)", t.out, t.state.step, t.state.epoch)
+
+
+def _write_folder(t: Finetuning, src: DfnetRun | FinetuneRun, nerf_run: Path) -> None:
+    write_run(FinetuneRun(path=t.out, config=t.config.to_dict(), data=src.data, nerf=nerf_run.resolve(),
+                          dfnet_run=src.path.resolve(), source=src, protocol=t.config.protocol,
+                          unlabeled=t.unlabeled.describe(), input_hw=tuple(t.frames.hw)))
+    shutil.copyfile(src.path / "normalization.json", t.out / "normalization.json")
+
+
+def _select(t: Finetuning, step: int) -> None:
+    """Score the held-out frames; ``model.pt`` is the best model so far (every rank scores identically)."""
+    from dfnet.models.dfnet import model_payload
+
+    st = t.state
+    t.model.eval()
+    val = holdout_loss(t.model, t.extractor, t.renderer, t.holdout, t.mc)
+    t.model.train()
+    freeze_batchnorm(t.model)
+    st.history.append({"step": step, "epoch": st.epoch, "holdout_loss": val})
+    if val < st.best:
+        st.best, st.best_step, st.stale = val, step, 0
+        if t.ctx.is_main:
+            save_checkpoint(t.out / "model.pt", model_payload(t.model, stage="finetune", step=step,
+                                                              holdout_loss=val, protocol=t.config.protocol))
+    else:
+        st.stale += 1
+    log.info("step %d: held-out matching loss %.5f (best %.5f at step %d)", step, val, st.best, st.best_step)
+
+
+def _save_state(t: Finetuning) -> None:
+    from dfnet.models.dfnet import model_payload
+
+    if t.ctx.is_main:
+        save_checkpoint(t.out / "checkpoint.pt", {
+            "model": model_payload(t.model)["model"], "optimizer": t.opt.state_dict(), "generator": t.gen.get_state(),
+            "config": t.config.to_dict(), **asdict(t.state),
+        })
+
+
+def _patience_spent(t: Finetuning) -> bool:
+    return t.config.patience is not None and t.state.stale >= t.config.patience
+
+
+def _next_batch(t: Finetuning, loop: Loop) -> Tensor | None:
+    """The next frames to train on (a new epoch's order when one ends); None when training ends at an epoch end."""
+    st, n = t.state, len(t.frames)
+    if st.order is None or st.pos >= n:
+        if st.order is not None:
+            st.epoch, st.pos = st.epoch + 1, 0
+            if t.config.select_every == 0:
+                _select(t, st.step)
+            if _patience_spent(t) or loop.done(steps=st.step, epochs=st.epoch):
+                return None
+        st.order = torch.randperm(n, generator=t.gen).tolist()
+    idx = torch.tensor(st.order[st.pos:st.pos + t.config.batch_size], device=t.ctx.device)
+    st.pos += t.config.batch_size
+    return idx
+
+
+def _train_step(t: Finetuning, loop: Loop, idx: Tensor) -> bool:
+    """One step on frames ``idx`` (skipped when non-finite), selection and checkpoint; True when training ends."""
+    st = t.state
+    loss = finetune_step(t.model, t.extractor, t.renderer, t.frames, idx, t.mc, t.opt, t.params, t.ctx)
+    st.elapsed = loop.tick(st.step, st.epoch + st.pos / len(t.frames))
+    if loss is None:
+        log.warning("step %d: non-finite loss or gradient, step skipped", st.step)
+        st.skipped += 1
+        if st.skipped > MAX_SKIPPED:
+            _save_state(t)
+            raise TrainingDiverged(f"{t.out}: more than {MAX_SKIPPED} non-finite steps; last good state kept")
+        return False
+    st.step += 1
+    loop.bar.set_postfix(loss=f"{loss:.4f}", best=f"{st.best:.4f}", epoch=st.epoch)
+    if t.config.select_every and st.step % t.config.select_every == 0:
+        _select(t, st.step)
+        if _patience_spent(t):
+            return True
+    if loop.checkpoint_due():
+        _save_state(t)
+    return False
 
 
 def finetune(
@@ -169,170 +335,54 @@ def finetune(
     config: FinetuneConfig | None = None,
     resume: bool = False,
     *,
+    force: bool = False,
     device: str | torch.device | None = None,
     progress: bool = False,
 ) -> Path:
     """Fine-tune a DFNet run into a DFNet_dm run at ``out`` (loadable by ``load_dfnet``). Returns ``out``.
 
-    ``unlabeled`` is ``DATA`` or ``DATA:SPLIT`` (see the protocols in the module docstring).
+    ``unlabeled`` is ``DATA`` or ``DATA:SPLIT`` (see the protocols in the module docstring). A folder that
+    already holds a run is refused unless ``resume`` (continue it exactly) or ``force`` (start afresh).
     """
-    from dfnet.models.dfnet import load_dfnet, model_payload
-    from dfnet.models.nerfh import load_nerf
-
-    dfnet_run, nerf_run, out = Path(dfnet_run), Path(nerf_run), Path(out)
-    config = config or FinetuneConfig()
+    nerf_run, out, config = Path(nerf_run), Path(out), config or FinetuneConfig()
     if config.batch_size < 1 or config.holdout_every < 2:
         raise ConfigError("batch_size must be >= 1 and holdout_every >= 2")
-    if config.epochs is None and config.minutes is None:
-        raise ConfigError("give a budget: epochs or minutes")
+    budget = Budget(epochs=config.epochs, minutes=config.minutes, clock=config.budget_clock)
     ctx = init_distributed(str(device) if device is not None else None)
-    dev, main = ctx.device, ctx.is_main
-    dfnet_cfg = read_run_config(dfnet_run)
-    if dfnet_cfg.get("stage") not in ("dfnet", "finetune"):
-        raise ConfigError(f"{dfnet_run}: expected a DFNet run, found a {dfnet_cfg.get('stage')!r} run")
-    if resume and not (out / "checkpoint.pt").is_file():
-        raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
-    if not resume and (out / "model.pt").exists():
-        raise ConfigError(f"{out}: already holds a run; pass resume=True (--resume) or choose another folder")
-
-    hw = dfnet_input_hw(dfnet_run, dfnet_cfg)
-    if config.render_scale is None:
-        render_hw = dfnet_cfg.get("config", {}).get("render_hw")
-        config = dataclasses.replace(config, render_scale=float(render_hw[0]) / hw[0] if render_hw else 0.25)
-    norm = Normalization.load(dfnet_run / "normalization.json")
-    data: UnlabeledSet = resolve_unlabeled(unlabeled, norm, hw, config.protocol, config.paper_skip,
-                                           config.holdout_every, config.max_holdout)
-    train_f, hold_f = data.train.to(dev), data.holdout.to(dev)
-    mc = matching_config(config)
-
-    renderer = load_nerf(nerf_run, dev)
-    freeze(renderer)
-    extractor = load_dfnet(dfnet_run, dev) if config.matching == "feature" else None
-    if extractor is not None:
-        freeze(extractor)
-    model = load_dfnet(dfnet_run, dev)
-    model.train()
-    freeze_batchnorm(model)
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.Adam(params, lr=config.lr)
-    gen = torch.Generator().manual_seed(config.seed)
-
-    state = {"step": 0, "epoch": 0, "pos": 0, "elapsed": 0.0, "best": math.inf, "best_step": -1, "stale": 0,
-             "history": [], "order": None, "skipped": 0}
-    if resume:
-        ck = load_checkpoint(out / "checkpoint.pt", map_location=dev)
-        _check_resume(ck["config"], config, out)
-        model.load_state_dict(ck["model"])
-        freeze_batchnorm(model)
-        opt.load_state_dict(ck["optimizer"])
-        gen.set_state(ck["generator"])
-        state.update({k: ck[k] for k in state if k in ck})
-        log.info("%s: resuming at step %d (epoch %d)", out, state["step"], state["epoch"])
-    extra = {"data": dfnet_cfg.get("data"), "protocol": config.protocol, "dfnet_run": str(dfnet_run.resolve()),
-             "nerf_run": str(nerf_run.resolve()), "nerf": str(nerf_run.resolve()), "unlabeled": data.describe(),
-             "dfnet": dfnet_cfg, "input_hw": list(train_f.hw)}
-    if main:
-        out.mkdir(parents=True, exist_ok=True)
-        write_run_config(out, "finetune", asdict(config), **extra)
-        shutil.copyfile(dfnet_run / "normalization.json", out / "normalization.json")
-
-    def select(step: int) -> None:
-        model.eval()
-        val = holdout_loss(model, extractor, renderer, hold_f, mc)
-        model.train()
-        freeze_batchnorm(model)
-        state["history"].append({"step": step, "epoch": state["epoch"], "holdout_loss": val})
-        if val < state["best"]:
-            state.update(best=val, best_step=step, stale=0)
-            if main:  # every rank scores the held-out frames identically; rank 0 writes
-                save_checkpoint(out / "model.pt", model_payload(model, stage="finetune", step=step,
-                                                            holdout_loss=val, protocol=config.protocol))
-        else:
-            state["stale"] += 1
-        log.info("step %d: held-out matching loss %.5f (best %.5f at step %d)", step, val, state["best"],
-                 state["best_step"])
-
-    def save_state() -> None:
-        if not main:
-            return
-        save_checkpoint(out / "checkpoint.pt", {
-            "model": model_payload(model)["model"], "optimizer": opt.state_dict(), "generator": gen.get_state(),
-            "config": asdict(config), **{k: state[k] for k in state},
-        })
-
-    if not resume:
-        select(0)
-    n = len(train_f)
-    ckpt_timer = Every(config.checkpoint_seconds)
-    bar = _progress_bar(progress and main, config, state)
-    now = time.process_time if config.budget_clock == "process" else time.monotonic
-    t_start, elapsed0 = now(), state["elapsed"]
-    with StopRequest() as stop:
-        while not _budget_done(config, state["epoch"], state["elapsed"]) and not stop.requested:
-            if state["order"] is None or state["pos"] >= n:
-                if state["order"] is not None:
-                    state["epoch"] += 1
-                    state["pos"] = 0
-                    if config.select_every == 0:
-                        select(state["step"])
-                    if (config.patience is not None and state["stale"] >= config.patience) or _budget_done(
-                            config, state["epoch"], state["elapsed"]):
-                        break
-                state["order"] = torch.randperm(n, generator=gen).tolist()
-            idx = torch.tensor(state["order"][state["pos"]:state["pos"] + config.batch_size], device=dev)
-            state["pos"] += config.batch_size
-            loss = finetune_step(model, extractor, renderer, train_f, idx, mc, opt, params, ctx)
-            state["elapsed"] = elapsed0 + now() - t_start
-            if ctx.enabled:  # one clock and one stop decision for every rank
-                state["elapsed"] = float(all_reduce_sum(torch.tensor([state["elapsed"]], device=dev), ctx)[0]) / (
-                    ctx.world_size)
-                stop.requested = any_rank([stop.requested], ctx)[0]
-            if loss is None:
-                log.warning("step %d: non-finite loss or gradient, step skipped", state["step"])
-                state["skipped"] += 1
-                if state["skipped"] > 20:
-                    save_state()
-                    raise TrainingDiverged(f"{out}: more than 20 non-finite steps; last good state kept")
-                continue
-            state["step"] += 1
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(loss=f"{loss:.4f}", best=f"{state['best']:.4f}", epoch=state["epoch"])
-            if config.select_every and state["step"] % config.select_every == 0:
-                select(state["step"])
-                if config.patience is not None and state["stale"] >= config.patience:
-                    break
-            if ckpt_timer.due():
-                save_state()
-    if bar is not None:
-        bar.close()
-    if not state["history"] or state["history"][-1]["step"] != state["step"]:
-        select(state["step"])
-    save_state()
-    if main:
-        _write_metrics(out, config, state, data, stop_requested=stop.requested)
+    src, config = _source_run(Path(dfnet_run), config)
+    resuming = start_run(out, resume, force, "finetune")
+    t = _setup(src, nerf_run, unlabeled, out, config, ctx)
+    if resuming:
+        _restore(t)
+    if ctx.is_main:
+        _write_folder(t, src, nerf_run)
+    if not resuming:
+        _select(t, 0)
+    with Loop(budget, ctx, elapsed=t.state.elapsed, checkpoint_seconds=config.checkpoint_seconds,
+              progress=progress, desc="finetune") as loop:
+        while not loop.done(steps=t.state.step, epochs=t.state.epoch):
+            idx = _next_batch(t, loop)
+            if idx is None or _train_step(t, loop, idx):
+                break
+    if not t.state.history or t.state.history[-1]["step"] != t.state.step:
+        _select(t, t.state.step)
+    _save_state(t)
+    if ctx.is_main:
+        _write_metrics(t, stop_requested=loop.stopped)
     barrier(ctx)
     return out
 
 
-def _progress_bar(progress: bool, config: FinetuneConfig, state: dict):
-    if not progress:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(desc="finetune", unit="step", initial=state["step"], dynamic_ncols=True)
-
-
-def _write_metrics(out: Path, config: FinetuneConfig, state: dict, data: UnlabeledSet, stop_requested: bool):
-    from dfnet.atomic import atomic_write_json
-
-    atomic_write_json(out / "metrics.json", {
-        "stage": "finetune", "protocol": config.protocol, "matching": config.matching, "cosine": config.cosine,
-        "levels": list(config.levels), "steps": state["step"], "epochs": state["epoch"],
-        "train_seconds": round(state["elapsed"], 2), "best_step": state["best_step"],
-        "best_holdout_loss": state["best"], "initial_holdout_loss": state["history"][0]["holdout_loss"],
-        "history": state["history"], "unlabeled": data.describe(), "stopped_early": stop_requested,
+def _write_metrics(t: Finetuning, stop_requested: bool) -> None:
+    c, st = t.config, t.state
+    atomic_write_json(t.out / "metrics.json", {
+        "stage": "finetune", "protocol": c.protocol, "matching": c.matching, "cosine": c.cosine,
+        "levels": list(c.levels), "steps": st.step, "epochs": st.epoch, "train_seconds": round(st.elapsed, 2),
+        "best_step": st.best_step, "best_holdout_loss": st.best,
+        "initial_holdout_loss": st.history[0]["holdout_loss"], "history": st.history,
+        "unlabeled": t.unlabeled.describe(), "stopped_early": stop_requested,
     })
 
 
-__all__ = ["PRESETS", "FinetuneConfig", "finetune", "freeze_batchnorm", "matching_config"]
+__all__ = ["PRESETS", "FinetuneConfig", "FinetuneState", "batch_loss", "finetune", "finetune_step", "freeze",
+           "freeze_batchnorm", "holdout_loss", "matching_config", "predicted_pose", "trainable_models"]

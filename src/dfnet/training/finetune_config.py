@@ -6,14 +6,22 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
+from dfnet.config import Config
+from dfnet.data.splits import SplitRule
 from dfnet.localization.matching import CosineForm, MatchingConfig, MatchingKind
 
 Protocol = Literal["clean", "paper"]
 
 
 @dataclass(frozen=True)
-class FinetuneConfig:
-    """DFNet_dm fine-tuning options."""
+class FinetuneConfig(Config):
+    """Options of the fine-tuning stage (``dfnet finetune``; the model it makes is DFNet_dm).
+
+    ``from_dict`` drops ``target_refine_steps`` (the refiner-as-teacher option, since removed, that older
+    run folders saved); any other unknown key is an error."""
+
+    LABEL = "fine-tuning"
+    RETIRED = frozenset({"target_refine_steps"})
 
     matching: MatchingKind = "feature"
     """'feature' (L_dm, DFNet_dm) or 'photometric' (RGB error, the Direct-PN+U baseline)."""
@@ -26,6 +34,9 @@ class FinetuneConfig:
     None: the DFNet run's own ``render_hw`` / ``input_hw``."""
     protocol: Protocol = "clean"
     """Where the unlabeled images come from (see the module docstring)."""
+    split_rule: SplitRule | None = None
+    """Split rule of the unlabeled dataset (:mod:`dfnet.data.splits`; None: the DFNet run's own), which decides
+    its 'test' split (trained on under 'paper', refused under 'clean')."""
     paper_skip: int | None = None
     """Subsampling of the test split under 'paper' (None: 5, or 2 for Cambridge)."""
     lr: float = 1e-5
@@ -53,16 +64,24 @@ class FinetuneConfig:
     """Seed of the frame order."""
 
 
-# Learning rate measured on the synthetic scene (DFNet synthetic preset, 16 min; 4 epochs of the unlabeled
-# sequence): 1e-5 (the paper) lowered the test median error 0.88 m / 25.8 deg -> 0.79 m / 19.1 deg; 3e-5
-# lowered the held-out matching loss further but raised the errors (0.86 m / 38.9 deg), and 1e-4 diverged
-# (held-out loss 0.47 -> 1.17 within 40 steps). So every preset keeps the paper's 1e-5.
+# Every preset keeps the paper's learning rate, 1e-5: on the synthetic scene higher rates lowered the held-out
+# matching loss but raised the pose errors or diverged (docs/benchmarks.md, "Measurements behind the defaults").
 PRESETS: dict[str, FinetuneConfig] = {
     "paper": FinetuneConfig(epochs=2001, patience=200, holdout_every=10, max_holdout=64),
     "cpu": FinetuneConfig(minutes=1.5, select_every=20),
     "quick": FinetuneConfig(minutes=0.25, max_holdout=4),
 }
 """Named settings: 'paper' (the official schedule), 'cpu' (the synthetic-scene demo), 'quick' (tests)."""
+
+
+RESUME_FIXED = ("matching", "cosine", "levels", "render_scale", "protocol", "paper_skip", "lr", "batch_size",
+                "holdout_every", "max_holdout", "seed")
+"""Options a resumed fine-tuning must keep (the budget, its clock and the checkpoint timer may change)."""
+
+
+def resume_changes(saved: FinetuneConfig, config: FinetuneConfig) -> list[str]:
+    """The :data:`RESUME_FIXED` options that differ between a run's saved config and ``config``."""
+    return [k for k in RESUME_FIXED if getattr(saved, k) != getattr(config, k)]
 
 
 def matching_config(config: FinetuneConfig) -> MatchingConfig:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -28,30 +28,19 @@ from torch import Tensor
 from dfnet.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
+from dfnet.data.splits import apply_split_rule
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import camera_rays, pixel_grid
 from dfnet.models.nerfh.renderer import build_field
+from dfnet.runs import NerfRun, load_run, write_run
 from dfnet.training.distributed import DistContext, all_reduce_sum, average_gradients, barrier, init_distributed
+from dfnet.training.loop import Budget, Loop, rng_state, set_rng_state, start_run
 from dfnet.training.nerf_bounds import scene_box
-from dfnet.training.nerf_config import PRESETS, NerfTrainConfig, preset
-from dfnet.training.runstate import Every, StopRequest, read_run_config, rng_state, set_rng_state, write_run_config
+from dfnet.training.nerf_config import PRESETS, NerfTrainConfig
 
-__all__ = ["PRESETS", "NerfTrainConfig", "config_from_dict", "preset", "train_nerf", "training_hw"]
+__all__ = ["PRESETS", "NerfTrainConfig", "train_nerf", "training_hw"]
 
 log = logging.getLogger(__name__)
-
-
-def config_from_dict(d: dict) -> NerfTrainConfig:
-    """Inverse of ``dataclasses.asdict`` for :class:`NerfTrainConfig` (lists back to tuples)."""
-    from dfnet.models.nerfh.grid import GridFieldConfig
-
-    d = dict(d)
-    grid = d.pop("grid", {}) or {}
-    grid = GridFieldConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in grid.items()})
-    if d.get("size_hw") is not None:
-        d["size_hw"] = tuple(d["size_hw"])
-    names = {f.name for f in dataclasses.fields(NerfTrainConfig)}
-    return NerfTrainConfig(**{k: v for k, v in d.items() if k in names}, grid=grid)
 
 
 def training_hw(scene, config: NerfTrainConfig) -> tuple[int, int]:
@@ -64,7 +53,7 @@ def training_hw(scene, config: NerfTrainConfig) -> tuple[int, int]:
 
 def _rays(frames: Frames, normalization, device) -> dict[str, Tensor]:
     h, w = frames.hw
-    poses = normalization.nerf_from_apr(frames.world_from_cam.double())
+    poses = normalization.nerf_from_apr(frames.world_from_cam_apr.double())
     o, d = camera_rays(poses, frames.intrinsics.double(), pixel_grid(h, w, dtype=torch.float64), convention="opengl")
     n = len(frames)
     return {
@@ -121,58 +110,77 @@ def _render_loss(field, rays, idx, norm, step, config, g, ctx: DistContext):
     return sum(losses) / per_rank, terms
 
 
-def _save(run: Path, field, opt, spec, config, step, elapsed, g) -> None:
-    save_checkpoint(run / "checkpoint.pt", {
-        "stage": "nerf", "field_spec": spec, "model": field.state_dict(), "optimizer": opt.state_dict(),
-        "step": step, "elapsed": elapsed, "rng": rng_state(), "generator": g.get_state(),
-        "config": dataclasses.asdict(config),
+@dataclass
+class NerfState:
+    """What an exact resume needs besides the model, optimiser and RNGs."""
+
+    step: int = 0
+    elapsed: float = 0.0
+    """Training time so far (the budget's clock, across resumes), seconds."""
+
+
+@dataclass
+class NerfTraining:
+    """The objects of one NeRF-H run (built by :func:`_setup`)."""
+
+    run: Path
+    config: NerfTrainConfig
+    ctx: DistContext
+    field: torch.nn.Module
+    opt: torch.optim.Optimizer
+    gen: torch.Generator
+    spec: dict
+    rays: dict[str, Tensor]
+    norm: object
+    n_images: int
+    n_pixels: int
+    state: NerfState
+
+
+def _save(t: NerfTraining) -> None:
+    save_checkpoint(t.run / "checkpoint.pt", {
+        "stage": "nerf", "field_spec": t.spec, "model": t.field.state_dict(), "optimizer": t.opt.state_dict(),
+        "step": t.state.step, "elapsed": t.state.elapsed, "rng": rng_state(), "generator": t.gen.get_state(),
+        "config": t.config.to_dict(),
     })
-    save_checkpoint(run / "model.pt", {"stage": "nerf", "field_spec": spec, "model": field.state_dict(), "step": step})
+    save_checkpoint(t.run / "model.pt", {"stage": "nerf", "field_spec": t.spec, "model": t.field.state_dict(),
+                                         "step": t.state.step})
 
 
-def _done(config: NerfTrainConfig, step: int, elapsed: float) -> bool:
-    if config.steps is not None:
-        return step >= config.steps
-    if config.minutes is not None:
-        return elapsed >= config.minutes * 60
-    raise ConfigError("NeRF training needs steps or minutes")
-
-
-def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRESETS["synthetic"], resume: bool = False,
-               *, device: str | torch.device | None = None, progress: bool = True) -> Path:
-    """Train NeRF-H on the ``config.split`` frames of the dataset at ``data``; returns the run folder.
-
-    With ``resume`` the run's saved config and state are used (only ``steps``/``minutes`` are taken from
-    ``config``, so a run can be extended) and training continues exactly where it stopped.
-    """
-    from tqdm import tqdm
-
-    run = Path(out)
-    ctx = init_distributed(str(device) if device is not None else None)
-    dev = ctx.device
-    ckpt = None
-    if resume and (run / "checkpoint.pt").is_file():
-        ckpt = load_checkpoint(run / "checkpoint.pt")
-        saved = config_from_dict(read_run_config(run, "nerf")["config"])
-        config = dataclasses.replace(saved, steps=config.steps, minutes=config.minutes)
-    elif resume:
-        log.warning("%s: nothing to resume (no checkpoint.pt); starting afresh", run)
+def budget(config: NerfTrainConfig) -> Budget:
+    """The stage's budget: ``steps`` when given (it wins over ``minutes``), else ``minutes``."""
     if config.steps is None and config.minutes is None:
         raise ConfigError("NeRF training needs --steps or --minutes")
+    return Budget(steps=config.steps) if config.steps is not None else Budget(minutes=config.minutes)
+
+
+def _resolve(run: Path, config: NerfTrainConfig, resuming: bool,
+             ctx: DistContext) -> tuple[NerfTrainConfig, dict | None]:
+    """The config to train with (the saved one when resuming, with the new budget) and the checkpoint."""
+    ckpt = None
+    if resuming:
+        ckpt = load_checkpoint(run / "checkpoint.pt")
+        saved = NerfTrainConfig.from_dict(load_run(run, "nerf").config)
+        config = dataclasses.replace(saved, steps=config.steps, minutes=config.minutes)
+    budget(config)
     if config.jitter_shards == 1 and ctx.enabled:
         config = dataclasses.replace(config, jitter_shards=ctx.world_size)
     if config.jitter_shards % ctx.world_size or config.rays_per_step % config.jitter_shards:
         raise ConfigError(f"jitter_shards {config.jitter_shards} must be a multiple of the {ctx.world_size} "
                           f"processes and divide rays_per_step {config.rays_per_step}")
-    scene = load_scene(data)
+    return config, ckpt
+
+
+def _setup(data, run: Path, config: NerfTrainConfig, ckpt: dict | None, ctx: DistContext) -> NerfTraining:
+    """Frames, run folder, field, optimiser and generator, restored from ``ckpt`` when resuming."""
+    scene = apply_split_rule(load_scene(data), config.split_rule)
     hw = training_hw(scene, config)
     frames = load_frames(scene, config.split, hw)
     norm = scene.normalization
     if ctx.is_main:
         run.mkdir(parents=True, exist_ok=True)
         norm.save(run / "normalization.json")
-        write_run_config(run, "nerf", dataclasses.asdict(config), data=str(Path(data).resolve()), hw=list(hw))
-
+        write_run(NerfRun(path=run, config=config.to_dict(), data=Path(data).resolve(), hw=hw))
     torch.manual_seed(config.seed)
     spec = ckpt["field_spec"] if ckpt else {
         "field": config.field, "appearance": config.appearance, "mapping": config.resolved_mapping(),
@@ -180,64 +188,70 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
         "aabb": scene_box(scene, frames, norm).tolist(), "grid": dataclasses.asdict(config.grid), "hw": list(hw),
         "transient_at_test": config.transient_at_test,
     }
-    field = build_field(spec).to(dev)
+    field = build_field(spec).to(ctx.device)
     opt = torch.optim.Adam(field.parameters(), lr=config.lr, betas=(0.9, 0.999),
                            eps=1e-15 if config.field == "grid" else 1e-8)
-    g = torch.Generator(device=dev).manual_seed(config.seed)
-    step, elapsed = 0, 0.0
+    g = torch.Generator(device=ctx.device).manual_seed(config.seed)
+    state = NerfState()
     if ckpt:
         field.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
         set_rng_state(ckpt["rng"])
         g.set_state(ckpt["generator"])
-        step, elapsed = int(ckpt["step"]), float(ckpt["elapsed"])
-        log.info("%s: resuming at step %d (%.0f s trained)", run, step, elapsed)
-    rays = _rays(frames, norm, dev)
-    n_pixels = hw[0] * hw[1]
-    by_time = config.steps is None
-    bar = tqdm(total=round(config.minutes * 60) if by_time else config.steps, initial=round(elapsed) if by_time
-               else step, unit="s" if by_time else "step", desc="nerf", disable=not (progress and ctx.is_main),
-               dynamic_ncols=True)
-    timer, mse_avg = Every(config.checkpoint_seconds), None
-    field.train()
-    with StopRequest() as stop:
-        while not _done(config, step, elapsed) and not stop.requested:
-            t0 = time.perf_counter()
-            frac = elapsed / (config.minutes * 60) if by_time else step / config.steps
-            for group in opt.param_groups:
-                group["lr"] = _lr(config, step, frac, len(frames))
-            idx = _draw(rays, config, n_pixels, g)
-            loss, terms = _render_loss(field, rays, idx, norm, step, config, g, ctx)
-            if ctx.enabled:  # every rank sees the same mean loss, stop flag and step time
-                shared = all_reduce_sum(torch.stack([loss.detach(), torch.tensor(float(stop.requested), device=dev)]),
-                                        ctx)
-                loss_all, stop.requested = shared[0] / ctx.world_size, bool(shared[1] > 0)
-            else:
-                loss_all = loss
-            if not torch.isfinite(loss_all):
-                raise TrainingDiverged(f"{run}: non-finite NeRF loss at step {step} "
-                                       f"({ {k: float(v.detach()) for k, v in terms.items()} }); "
-                                       "last good checkpoint kept")
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            average_gradients(field.parameters(), ctx)
-            opt.step()
-            step += 1
-            dt = time.perf_counter() - t0
-            if ctx.enabled:  # the same clock on every rank, so a time budget ends on the same step
-                dt = float(all_reduce_sum(torch.tensor([dt], device=dev), ctx)[0]) / ctx.world_size
-            elapsed += dt
+        state = NerfState(int(ckpt["step"]), float(ckpt["elapsed"]))
+        log.info("%s: resuming at step %d (%.0f s trained)", run, state.step, state.elapsed)
+    return NerfTraining(run, config, ctx, field, opt, g, spec, _rays(frames, norm, ctx.device), norm, len(frames),
+                        hw[0] * hw[1], state)
+
+
+def _step(t: NerfTraining, progress: float) -> dict[str, Tensor]:
+    """One Adam step on a fresh ray batch; raises :class:`TrainingDiverged` (on every rank) for a non-finite loss."""
+    c, st, ctx = t.config, t.state, t.ctx
+    for group in t.opt.param_groups:
+        group["lr"] = _lr(c, st.step, progress, t.n_images)
+    idx = _draw(t.rays, c, t.n_pixels, t.gen)
+    loss, terms = _render_loss(t.field, t.rays, idx, t.norm, st.step, c, t.gen, ctx)
+    loss_all = all_reduce_sum(loss.detach(), ctx) / ctx.world_size  # every rank sees the same mean loss
+    if not torch.isfinite(loss_all):
+        raise TrainingDiverged(f"{t.run}: non-finite NeRF loss at step {st.step} "
+                               f"({ {k: float(v.detach()) for k, v in terms.items()} }); last good checkpoint kept")
+    t.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    average_gradients(t.field.parameters(), ctx)
+    t.opt.step()
+    st.step += 1
+    return terms
+
+
+def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRESETS["synthetic"], resume: bool = False,
+               *, force: bool = False, device: str | torch.device | None = None, progress: bool = True) -> Path:
+    """Train NeRF-H on the ``config.split`` frames of the dataset at ``data``; returns the run folder.
+
+    With ``resume`` the run's saved config and state are used (only ``steps``/``minutes`` are taken from
+    ``config``, so a run can be extended) and training continues exactly where it stopped. A folder that
+    already holds a run is refused unless ``resume`` or ``force`` (start afresh) is given.
+    """
+    run = Path(out)
+    ctx = init_distributed(str(device) if device is not None else None)
+    config, ckpt = _resolve(run, config, start_run(run, resume, force, "nerf"), ctx)
+    t = _setup(data, run, config, ckpt, ctx)
+    b, mse_avg = budget(config), None
+    t.field.train()
+    with Loop(b, ctx, elapsed=t.state.elapsed, checkpoint_seconds=config.checkpoint_seconds, progress=progress,
+              desc="nerf") as loop:
+        while not loop.done(steps=t.state.step):
+            frac = b.fractions(t.state.step, 0, t.state.elapsed)["steps" if b.steps is not None else "time"]
+            terms = _step(t, frac)
+            t.state.elapsed = loop.tick(t.state.step)
             mse = float(terms["mse"].detach())
             mse_avg = mse if mse_avg is None else 0.95 * mse_avg + 0.05 * mse
-            bar.update(int(elapsed) - bar.n if by_time else 1)
-            if step % 10 == 0:
-                bar.set_postfix(step=step, psnr=f"{-10 * math.log10(max(mse_avg, 1e-10)):.2f}")
-            if timer.due() and ctx.is_main:
-                _save(run, field, opt, spec, config, step, elapsed, g)
-    bar.close()
+            if t.state.step % 10 == 0:
+                loop.bar.set_postfix(psnr=f"{-10 * math.log10(max(mse_avg, 1e-10)):.2f}")
+            if loop.checkpoint_due():
+                _save(t)
     if ctx.is_main:
-        _save(run, field, opt, spec, config, step, elapsed, g)
+        _save(t)
     barrier(ctx)
-    log.info("%s: NeRF-H %s trained %d steps in %.0f s%s", run, config.field, step, elapsed,
-             " (stopped by signal)" if stop.requested else "")
+    log.info("%s: NeRF-H %s trained %d steps in %.0f s%s", run, config.field, t.state.step, t.state.elapsed,
+             " (stopped by signal)" if loop.stopped else "")
     return run

@@ -33,7 +33,7 @@ def _points_to_nerf(points_raw: np.ndarray, normalization) -> Tensor:
 
 def frustum_box(frames: Frames, normalization) -> Tensor:
     """Box of every training camera and its frustum corners at ``far`` (NeRF frame). Shape: (2, 3)."""
-    poses = normalization.nerf_from_apr(frames.world_from_cam.double())
+    poses = normalization.nerf_from_apr(frames.world_from_cam_apr.double())
     h, w = frames.hw
     corners = torch.tensor([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]], dtype=torch.float64)
     o, d = camera_rays(poses, frames.intrinsics.double(), corners, convention="opengl")
@@ -75,7 +75,7 @@ def depth_points(scene: Scene, indices: np.ndarray, max_frames: int = 16) -> np.
         v = (v * stride + 0.5) * sy
         ok = (d > 0) & (d < 65.0)
         cam = np.stack([(u - cx) / fx * d, (v - cy) / fy * d, d], -1)[ok]
-        pose = scene.world_from_cam[i]
+        pose = scene.world_from_cam_raw[i]
         out.append(cam @ pose[:, :3].T + pose[:, 3])
     return np.concatenate(out) if out else None
 
@@ -92,7 +92,7 @@ def scene_box(scene: Scene, frames: Frames, normalization, *, margin: float = 0.
         lo, hi, source = frustum[0], frustum[1], "camera frusta"
     else:
         p = _points_to_nerf(np.asarray(pts, dtype=np.float64), normalization)
-        centres = normalization.nerf_from_apr(frames.world_from_cam.double())[:, :, 3]
+        centres = normalization.nerf_from_apr(frames.world_from_cam_apr.double())[:, :, 3]
         lo = torch.minimum(torch.quantile(p, pct / 100, dim=0), centres.min(0).values)
         hi = torch.maximum(torch.quantile(p, 1 - pct / 100, dim=0), centres.max(0).values)
     pad = (hi - lo) * margin

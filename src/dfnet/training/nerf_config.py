@@ -2,25 +2,35 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from dataclasses import field as dc_field
-from typing import Literal
+from typing import Any, Literal
 
+from dfnet.config import Config
+from dfnet.data.splits import SplitRule
 from dfnet.models.nerfh.grid import GridFieldConfig
+
+FieldKind = Literal["grid", "mlp"]
+AppearanceKind = Literal["histogram", "frame", "none"]
+MappingKind = Literal["auto", "lookup", "linear", "exposure", "match"]
 
 
 @dataclass(frozen=True)
-class NerfTrainConfig:
-    """Options of :func:`dfnet.training.nerf.train_nerf` (saved resolved in ``RUN/config.json``)."""
+class NerfTrainConfig(Config):
+    """Options of :func:`dfnet.training.nerf.train_nerf` (saved resolved in ``RUN/config.json``).
 
-    field: Literal["grid", "mlp"] = "grid"
+    ``from_dict`` is strict: no option of this stage was ever removed, so every saved key is known."""
+
+    LABEL = "NeRF training"
+
+    field: FieldKind = "grid"
     """'grid': the fast factorised-plane field; 'mlp': the official NeRF-W / NeRF-H MLPs."""
-    appearance: Literal["histogram", "frame", "none"] = "histogram"
+    appearance: AppearanceKind = "histogram"
     """Conditioning: the image's luma histogram (paper), a per-frame code (NeRF-W), or nothing."""
-    mapping: Literal["auto", "lookup", "linear", "exposure", "match"] = "auto"
+    mapping: MappingKind = "auto"
     """Histogram mapping ('auto': 'match' (histogram-matched exposure) for the grid, the official 'lookup' for
-    the MLP). Measured on the synthetic scene (1000 steps, test frames with exposure outside the training
-    range): match 20.1 dB, exposure-regression head 18.9 dB, oracle per-image exposure fit 20.6 dB."""
+    the MLP; on the synthetic scene 'match' came close to an oracle exposure fit: docs/benchmarks.md,
+    "Measurements behind the defaults")."""
     size_hw: tuple[int, int] | None = (60, 80)
     """Training resolution (H, W); None uses the full size divided by ``downscale``."""
     downscale: int = 4
@@ -53,6 +63,8 @@ class NerfTrainConfig:
     (set automatically to the number of processes when left at 1)."""
     split: str = "train"
     """Split the field is trained on."""
+    split_rule: SplitRule = "files"
+    """How the scene's 'train'/'test' splits are made (:mod:`dfnet.data.splits`): its split files, or a rule."""
     grid: GridFieldConfig = dc_field(default_factory=GridFieldConfig)
     """Sizes and regulariser weights of the grid field."""
     transient_at_test: bool = True
@@ -63,6 +75,13 @@ class NerfTrainConfig:
             return self.mapping
         return "match" if self.field == "grid" else "lookup"
 
+    def override(self, **changes: Any) -> NerfTrainConfig:
+        """Some fields replaced (``None`` keeps one). Switching a grid config to ``field="mlp"`` also switches to
+        :data:`MLP_OPTIMISER` unless those are changed too (grid rates make the MLP diverge)."""
+        if changes.get("field") == "mlp" and self.field == "grid":
+            changes = {**MLP_OPTIMISER, **{k: v for k, v in changes.items() if v is not None}}
+        return super().override(**changes)
+
 
 _OFFICIAL = dict(field="mlp", size_hw=None, downscale=4, rays_per_step=1536, ray_sampling="image", lr=5e-4,
                  lr_schedule="official", minutes=None, mapping="lookup")
@@ -71,23 +90,18 @@ PRESETS: dict[str, NerfTrainConfig] = {
     "synthetic": NerfTrainConfig(lr=2e-2, lr_final=2e-3, grid=GridFieldConfig(view_dirs=False)),
     "7scenes": NerfTrainConfig(**_OFFICIAL, lrate_decay=0.754, steps=600 * 1000),
     "cambridge": NerfTrainConfig(**_OFFICIAL, lrate_decay=5.0, steps=600 * 1000),
+    # Real frames on a CPU: the synthetic preset's grid field at 60x80 with a step budget instead of a
+    # wall-clock one (a shared CPU then changes nothing but the time it takes). The budget and what it reached
+    # on 7-Scenes redkitchen: docs/benchmarks.md, section redkitchen.
+    "cpu": NerfTrainConfig(lr=2e-2, lr_final=2e-3, grid=GridFieldConfig(view_dirs=False), size_hw=(60, 80),
+                           steps=7000, minutes=None),
 }
-"""Named presets: 'synthetic' (CPU, the embedded scene at 60x80, grid field); '7scenes' and 'cambridge'
-(the paper: df = 4, the official MLP, 1536 rays from one image per step, lr 5e-4 with the official decay;
-``steps`` is an upper bound: 600 epochs of a 1000-frame sequence, set ``steps``/``minutes`` for less)."""
+"""Named presets: 'synthetic' (CPU, the embedded scene at 60x80, grid field); 'cpu' (real data without a GPU:
+the same field for a fixed number of steps); '7scenes' and 'cambridge' (the paper: df = 4, the official MLP,
+1536 rays from one image per step, lr 5e-4 with the official decay; ``steps`` is an upper bound: 600 epochs
+of a 1000-frame sequence, set ``steps``/``minutes`` for less)."""
 
 
 MLP_OPTIMISER = dict(lr=5e-4, lr_final=5e-5, lr_schedule="exp")
 """Learning rates used when a grid preset is switched to the MLP field (grid rates make the MLP diverge)."""
 
-
-def preset(name: str, **overrides) -> NerfTrainConfig:
-    """A preset with some fields replaced (``None`` values are ignored). Switching a grid preset to
-    ``field="mlp"`` also switches to :data:`MLP_OPTIMISER` unless those are overridden too."""
-    if name not in PRESETS:
-        raise KeyError(f"unknown NeRF preset {name!r}; expected one of {sorted(PRESETS)}")
-    overrides = {k: v for k, v in overrides.items() if v is not None}
-    base = PRESETS[name]
-    if overrides.get("field") == "mlp" and base.field == "grid":
-        overrides = {**MLP_OPTIMISER, **overrides}
-    return replace(base, **overrides)

@@ -76,7 +76,7 @@ def holdout_positions(n: int, every: int, cap: int) -> np.ndarray:
 
 
 def default_skip(scene: Scene) -> int:
-    return 2 if scene.format in ("cambridge", "dsacstar") else 5
+    return 2 if scene.outdoor else 5
 
 
 def split_frames(scene: Scene, indices: np.ndarray, name: str, hw: tuple[int, int]) -> Frames:
@@ -89,18 +89,21 @@ def resolve_unlabeled(
     normalization: Normalization,
     hw: tuple[int, int],
     protocol: str,
+    split_rule: str | None,
     paper_skip: int | None,
     holdout_every: int,
     max_holdout: int,
 ) -> UnlabeledSet:
     """Load the unlabeled frames of ``DATA[:SPLIT]`` under ``protocol`` at size ``hw``, split train/holdout.
 
-    The scene is read with ``normalization`` (the DFNet run's), so its APR frame is the run's.
+    The scene is read with ``normalization`` (the DFNet run's), so its APR frame is the run's, and split by
+    ``split_rule`` (:func:`dfnet.data.splits.apply_split_rule`; None: its split files).
     """
     from dfnet.data.loading import load_scene
+    from dfnet.data.splits import apply_split_rule
 
     path, split = parse_data_split(unlabeled)
-    scene = load_scene(path, normalization=normalization)
+    scene = apply_split_rule(load_scene(path, normalization=normalization), split_rule or "files")
     if protocol == "paper":
         split = split or EVAL_SPLIT
         skip = paper_skip or default_skip(scene)

@@ -130,7 +130,7 @@ def scene_from_lists(root: Path, fmt: str, names, poses, intrinsics, image_hw, s
         root=root,
         format=fmt,
         names=tuple(names),
-        world_from_cam=np.asarray(poses, dtype=np.float64).reshape(-1, 3, 4),
+        world_from_cam_raw=np.asarray(poses, dtype=np.float64).reshape(-1, 3, 4),
         intrinsics=np.asarray(intrinsics, dtype=np.float64).reshape(-1, 4),
         image_hw=np.asarray(image_hw, dtype=np.int64).reshape(-1, 2),
         splits=splits,

@@ -148,10 +148,12 @@ def follow_path(n: int, route: PathSpec, route_rng: np.random.Generator, leader:
 
 TRAIN_PATH = PathSpec(freq=(4, 5), amp=(1.3, 0.95), turns=7.0)
 """The training sequence: a wide Lissajous covering the free floor, seven turns."""
-TEST_VISIT = Revisit(offset_m=0.2, height_m=0.1, yaw_deg=12.0, pitch_deg=6.0)
-"""The test sequence: the training route walked again, up to ~0.3 m and ~17 deg off it (median nearest
-training pose, by t + 0.02 r: 0.2 m / 5 deg, close to a 7-Scenes test sequence against its training frames)."""
-UNLABELED_VISIT = Revisit(offset_m=0.2, height_m=0.1, yaw_deg=12.0, pitch_deg=6.0, start=0.5)
+TEST_VISIT = Revisit(offset_m=0.13, height_m=0.065, yaw_deg=6.0, pitch_deg=3.0)
+"""The test sequence: the training route walked again, up to ~0.18 m and ~8 deg off it. Chosen so that its
+cameras are as far from the nearest training camera, in position and in angle, as 7-Scenes redkitchen's test
+frames are from its training frames (docs/benchmarks.md, section ``scene-stats``); wider offsets reach other
+passes of the route, where the nearest training camera faces another way."""
+UNLABELED_VISIT = Revisit(offset_m=0.13, height_m=0.065, yaw_deg=6.0, pitch_deg=3.0, start=0.5)
 """The unlabeled sequence for semi-supervised fine-tuning: a third walk, started half-way along the route."""
 UNLABELED_NEAR_TEST = Revisit(offset_m=0.05, height_m=0.03, yaw_deg=3.0, pitch_deg=2.0, start=0.5)
 """The unlabeled sequence of ``make_scene(unlabeled_walk="test")``: a walk along the test walk's displaced

@@ -17,7 +17,6 @@ import json
 import logging
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 from PIL import Image
 
+from dfnet.atomic import create_temp_dir
 from dfnet.data.synthetic import exposure as ex
 from dfnet.data.synthetic.layout import LIGHTS, ROOM_HI, ROOM_LO, default_layout
 from dfnet.data.synthetic.noise import NoiseBank
@@ -157,8 +157,8 @@ def make_scene(
     ``unlabeled_transients`` the fraction of its frames with a transient occluder (content the maps never saw);
     the train and test sequences depend on neither. ``progress`` is called with 1 after every written frame.
     ``threads`` caps torch's intra-op CPU threads while rendering (restored afterwards; None keeps the current
-    setting): the ray caster runs many medium-sized ops, and on a shared, oversubscribed machine OpenMP's
-    spinning threads made two threads about 15x slower than one.
+    setting): the ray caster runs many medium-sized ops, where OpenMP's spinning threads can make several
+    threads much slower than one on a shared machine.
     """
     out = Path(out)
     if min(height, width) < 4 or min(n_train, n_test) < 1 or n_unlabeled < 0:
@@ -172,7 +172,7 @@ def make_scene(
         raise ConfigError(f"{out}: exists and is not an empty folder; choose another path or pass overwrite")
     t0 = time.perf_counter()
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+    tmp = create_temp_dir(out.parent, f"{out.name}.tmp-")
     dev = pick_device(None if device is None else str(device))
     prev_threads = torch.get_num_threads()
     try:
@@ -181,7 +181,6 @@ def make_scene(
         info = _build(tmp, height, width, {"train": n_train, "test": n_test, "unlabeled": n_unlabeled}, seed,
                       UnlabeledSequence(unlabeled_walk, unlabeled_transients), dev, progress)
         (tmp / "scene.json").write_text(json.dumps(info, indent=1) + "\n")
-        os.chmod(tmp, 0o755)
         if out.exists():
             old = out.parent / f"{out.name}.old-{os.getpid()}"
             os.replace(out, old)
