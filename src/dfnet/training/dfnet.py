@@ -64,25 +64,6 @@ def _renderer_and_normalization(nerf_run, renderer, device, needed: bool):
     return renderer, None
 
 
-def _pairs(out: Path, renderer, d: TrainData, names, cfg: DfnetConfig, bar) -> torch.Tensor:
-    cache = out / "pairs.pt"
-    if cache.is_file():
-        c = load_checkpoint(cache)
-        if c.get("names") == list(names) and tuple(c.get("render_hw", ())) == tuple(cfg.render_hw):
-            return c["images"].to(d.images.device)
-    bar.set_description("rendering pairs")
-    imgs = render_views(renderer, d.poses, d.intrinsics, d.hist, cfg.input_hw, cfg.render_hw, cfg.render_batch)
-    save_checkpoint(cache, {"images": imgs.cpu(), "names": list(names), "render_hw": list(cfg.render_hw)})
-    return imgs
-
-
-def _refresh_rvs(renderer, d: TrainData, cfg: DfnetConfig, g: torch.Generator) -> None:
-    poses = perturb_poses(d.poses.double().cpu(), trans_max=cfg.rvs_trans, rot_max_deg=cfg.rvs_rot_deg,
-                          d_max=cfg.rvs_d_max, generator=g).to(d.poses)
-    d.rvs_poses = poses
-    d.rvs_images = render_views(renderer, poses, d.intrinsics, d.hist, cfg.input_hw, cfg.render_hw, cfg.render_batch)
-
-
 def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, cfg, write: bool = True) -> bool:
     """Validation, LR schedule, selection and early stopping; True when training should stop.
     ``write``: save ``model.pt`` (rank 0 only under torchrun; every rank validates identically)."""
