@@ -95,8 +95,12 @@ def write_markdown(name: str, markdown: str, docs: Path = BENCHMARKS, drop: tupl
         text = text.rstrip() + "\n\n" + block + "\n"
     for other in drop:
         if other != name:
-            text = re.sub(r"\n*" + re.escape(f"<!-- section:{other} -->") + r".*?"
-                          + re.escape(f"<!-- /section:{other} -->"), "", text, flags=re.S)
+            text = re.sub(
+                r"\n*" + re.escape(f"<!-- section:{other} -->") + r".*?" + re.escape(f"<!-- /section:{other} -->"),
+                "",
+                text,
+                flags=re.S,
+            )
     atomic_write_text(docs, text)
 
 

@@ -44,8 +44,9 @@ VARIANTS: dict[str, dict] = {
     "dfnet (mining+rvs)": dict(triplet="mining", rvs=True),
     "dfnet, official distance": dict(triplet="mining", rvs=True, triplet_distance="official"),
     "collapse check (mse+rvs)": dict(triplet="mse", rvs=True),
-    "baseline, efficientnet_b0": dict(triplet="none", rvs=False, render_pairs=False, backbone="efficientnet_b0",
-                                      width_mult=0.5),
+    "baseline, efficientnet_b0": dict(
+        triplet="none", rvs=False, render_pairs=False, backbone="efficientnet_b0", width_mult=0.5
+    ),
     "dfnet, efficientnet_b0": dict(triplet="mining", rvs=True, backbone="efficientnet_b0", width_mult=0.5),
 }
 
@@ -117,8 +118,11 @@ def start_from_shorter(out: Path, shorter: Path) -> None:
 def train_pending(jobs: list[tuple[Path, dict]], scene: Path, nerf: Path, minutes: float, workers: int) -> None:
     """Train every ``(run folder, overrides)`` without a finished ``metrics.json``, ``workers`` side by side
     (one process and one torch thread each)."""
-    todo = [(out, preset(PRESETS, "synthetic", minutes=minutes, **ov)) for out, ov in jobs
-            if not (out / "metrics.json").is_file()]
+    todo = [
+        (out, preset(PRESETS, "synthetic", minutes=minutes, **ov))
+        for out, ov in jobs
+        if not (out / "metrics.json").is_file()
+    ]
     for out, _ in todo:
         log(f"training {out.name} for {minutes} min -> {out}")
     run_side_by_side([partial(_train, scene, nerf, out, cfg) for out, cfg in todo], threads=1, workers=workers)
@@ -127,11 +131,24 @@ def train_pending(jobs: list[tuple[Path, dict]], scene: Path, nerf: Path, minute
 def result(name: str, overrides: dict, out: Path, scene: Path) -> dict:
     m = json.loads((out / "metrics.json").read_text())
     ev = evaluate_run(out, "test", device="cpu")
-    res = {"variant": name, "run": str(out), **overrides, "median_t_m": ev["median_t_m"],
-           "median_r_deg": ev["median_r_deg"], "mean_t_m": ev["mean_t_m"], "mean_r_deg": ev["mean_r_deg"],
-           "acc": ev["acc"], "ms_per_image": ev["ms_per_image"], "epochs": m["epochs"], "steps": m["steps"],
-           "train_s": m["elapsed_s"], "render_s": m["render_s"], "best_epoch": m["best_epoch"],
-           "stop_reason": m["stop_reason"], **feature_stats(out, scene)}
+    res = {
+        "variant": name,
+        "run": str(out),
+        **overrides,
+        "median_t_m": ev["median_t_m"],
+        "median_r_deg": ev["median_r_deg"],
+        "mean_t_m": ev["mean_t_m"],
+        "mean_r_deg": ev["mean_r_deg"],
+        "acc": ev["acc"],
+        "ms_per_image": ev["ms_per_image"],
+        "epochs": m["epochs"],
+        "steps": m["steps"],
+        "train_s": m["elapsed_s"],
+        "render_s": m["render_s"],
+        "best_epoch": m["best_epoch"],
+        "stop_reason": m["stop_reason"],
+        **feature_stats(out, scene),
+    }
     log(f"{name}: {res['median_t_m']:.3f} m / {res['median_r_deg']:.2f} deg ({m['epochs']} epochs, {m['steps']} steps)")
     return res
 
@@ -145,16 +162,27 @@ def run_variant(name: str, overrides: dict, scene: Path, nerf: Path, work: Path,
 
 def command(args) -> str:
     """The command line that reproduces a benchmark run (the options that differ from their defaults)."""
-    parts = [f".venv/bin/python -m bench.ablation --minutes {args.minutes} --threads {args.threads} "
-             f"--clock {args.clock}"]
+    parts = [
+        f".venv/bin/python -m bench.ablation --minutes {args.minutes} --threads {args.threads} --clock {args.clock}"
+    ]
     parts += ["--quick"] * args.quick
-    parts += [f"--{k} {v}" for k, v in (("scene", args.scene), ("nerf", args.nerf), ("work", args.work))
-              if v is not None and not (k == "work" and v == ROOT / "runs" / "bench-apr")]
+    parts += [
+        f"--{k} {v}"
+        for k, v in (("scene", args.scene), ("nerf", args.nerf), ("work", args.work))
+        if v is not None and not (k == "work" and v == ROOT / "runs" / "bench-apr")
+    ]
     if args.only:
         parts.append("--only " + " ".join(f'"{n}"' if " " in n else n for n in args.only))
-    parts += [f"--{k.replace('_', '-')} {v:g}" if isinstance(v, float) else f"--{k.replace('_', '-')} {v}"
-              for k, v in (("seeds", args.seeds), ("extend_from", args.extend_from), ("parallel", args.parallel),
-                           ("section", args.section)) if v not in (None, 1, "apr")]
+    parts += [
+        f"--{k.replace('_', '-')} {v:g}" if isinstance(v, float) else f"--{k.replace('_', '-')} {v}"
+        for k, v in (
+            ("seeds", args.seeds),
+            ("extend_from", args.extend_from),
+            ("parallel", args.parallel),
+            ("section", args.section),
+        )
+        if v not in (None, 1, "apr")
+    ]
     return " ".join(parts)
 
 
@@ -176,12 +204,17 @@ def markdown(rows: list[dict], args, scene: Path, nerf: Path) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        rel = "" if base is None else f"{r['median_t_m'] / base['median_t_m']:.2f} / " \
-                                      f"{r['median_r_deg'] / base['median_r_deg']:.2f}"
+        rel = (
+            ""
+            if base is None
+            else f"{r['median_t_m'] / base['median_t_m']:.2f} / {r['median_r_deg'] / base['median_r_deg']:.2f}"
+        )
         fs = f"{r['feature_spread']:.3f}" if "feature_spread" in r else "-"
         ratio = f"{r['d_neg_over_d_pos']:.2f}" if "d_neg_over_d_pos" in r else "-"
-        lines.append(f"| {r['variant']} | {r['median_t_m']:.3f} | {r['median_r_deg']:.2f} | {rel} | {r['epochs']} | "
-                     f"{r['steps']} | {r['render_s']:.0f} | {fs} | {ratio} |")
+        lines.append(
+            f"| {r['variant']} | {r['median_t_m']:.3f} | {r['median_r_deg']:.2f} | {rel} | {r['epochs']} | "
+            f"{r['steps']} | {r['render_s']:.0f} | {fs} | {ratio} |"
+        )
     lines += [
         "",
         "Feature spread: mean per-channel standard deviation of the selected model's features of 32 real "
@@ -198,19 +231,28 @@ SEEDED = ("baseline", "dfnet (mining+rvs)")
 
 def seeds_markdown(per_seed: list[dict]) -> str:
     """Per-seed baseline and DFNet medians, and the ratio of their means over the seeds."""
-    lines = ["", f"Seeds (model initialisation, batch order, RVS draws), {len(per_seed)} of them; seed 0 is the "
-             "table above:", "", "| seed | baseline t / r | DFNet t / r | DFNet / baseline t / r |",
-             "|---|---|---|---|"]
+    lines = [
+        "",
+        f"Seeds (model initialisation, batch order, RVS draws), {len(per_seed)} of them; seed 0 is the table above:",
+        "",
+        "| seed | baseline t / r | DFNet t / r | DFNet / baseline t / r |",
+        "|---|---|---|---|",
+    ]
     for k, (b, d) in enumerate((r[SEEDED[0]], r[SEEDED[1]]) for r in per_seed):
-        lines.append(f"| {k} | {b['median_t_m']:.3f} m / {b['median_r_deg']:.2f}° | {d['median_t_m']:.3f} m / "
-                     f"{d['median_r_deg']:.2f}° | {d['median_t_m'] / b['median_t_m']:.2f} / "
-                     f"{d['median_r_deg'] / b['median_r_deg']:.2f} |")
-    mean = {v: {k: sum(r[v][k] for r in per_seed) / len(per_seed) for k in ("median_t_m", "median_r_deg")}
-            for v in SEEDED}
+        lines.append(
+            f"| {k} | {b['median_t_m']:.3f} m / {b['median_r_deg']:.2f}° | {d['median_t_m']:.3f} m / "
+            f"{d['median_r_deg']:.2f}° | {d['median_t_m'] / b['median_t_m']:.2f} / "
+            f"{d['median_r_deg'] / b['median_r_deg']:.2f} |"
+        )
+    mean = {
+        v: {k: sum(r[v][k] for r in per_seed) / len(per_seed) for k in ("median_t_m", "median_r_deg")} for v in SEEDED
+    }
     b, d = mean[SEEDED[0]], mean[SEEDED[1]]
-    lines.append(f"| mean | {b['median_t_m']:.3f} m / {b['median_r_deg']:.2f}° | {d['median_t_m']:.3f} m / "
-                 f"{d['median_r_deg']:.2f}° | **{d['median_t_m'] / b['median_t_m']:.2f} / "
-                 f"{d['median_r_deg'] / b['median_r_deg']:.2f}** |")
+    lines.append(
+        f"| mean | {b['median_t_m']:.3f} m / {b['median_r_deg']:.2f}° | {d['median_t_m']:.3f} m / "
+        f"{d['median_r_deg']:.2f}° | **{d['median_t_m'] / b['median_t_m']:.2f} / "
+        f"{d['median_r_deg'] / b['median_r_deg']:.2f}** |"
+    )
     lines.append("")
     for v in SEEDED:
         runs = [r[v] for r in per_seed]
@@ -220,8 +262,10 @@ def seeds_markdown(per_seed: list[dict]) -> str:
             continue
         which = "every run" if len(early) == len(runs) else f"{len(early)} of {len(runs)} runs"
         rest = "" if len(early) == len(runs) else "; the others used the whole budget"
-        lines.append(f"- {v}: {which} stopped early (the validation loss no better for the preset's patience), "
-                     f"after {', '.join(early)}{rest}.")
+        lines.append(
+            f"- {v}: {which} stopped early (the validation loss no better for the preset's patience), "
+            f"after {', '.join(early)}{rest}."
+        )
     return "\n".join(lines)
 
 
@@ -233,19 +277,36 @@ def main() -> None:
     ap.add_argument("--nerf", type=Path, default=None)
     ap.add_argument("--nerf-steps", type=int, default=1500, help="NeRF-H steps (CPU preset grid field)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1: fastest for these small nets)")
-    ap.add_argument("--clock", choices=["wall", "process"], default="process",
-                    help="budget clock: process CPU time (robust to other jobs on a shared machine) or wall time")
+    ap.add_argument(
+        "--clock",
+        choices=["wall", "process"],
+        default="process",
+        help="budget clock: process CPU time (robust to other jobs on a shared machine) or wall time",
+    )
     ap.add_argument("--only", nargs="*", default=None, help="variant names to run (default: all)")
     ap.add_argument("--quick", action="store_true", help="0.25 min per variant, no EfficientNet rows")
     ap.add_argument("--load-note", default="machine shared with other jobs (timings pessimistic)")
     ap.add_argument("--no-write", action="store_true", help="do not touch docs/")
-    ap.add_argument("--seeds", type=int, default=1,
-                    help="train the baseline and DFNet with this many seeds (0, 1, ...) and report their mean")
-    ap.add_argument("--parallel", type=int, default=1,
-                    help="train this many runs side by side, one process and one torch thread each")
-    ap.add_argument("--extend-from", type=float, default=None, metavar="MINUTES",
-                    help="start each run from the finished run of the same variant and seed with this smaller "
-                         "budget (in --work), instead of from scratch; gives the same result, in less time")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="train the baseline and DFNet with this many seeds (0, 1, ...) and report their mean",
+    )
+    ap.add_argument(
+        "--parallel",
+        type=int,
+        default=1,
+        help="train this many runs side by side, one process and one torch thread each",
+    )
+    ap.add_argument(
+        "--extend-from",
+        type=float,
+        default=None,
+        metavar="MINUTES",
+        help="start each run from the finished run of the same variant and seed with this smaller "
+        "budget (in --work), instead of from scratch; gives the same result, in less time",
+    )
     ap.add_argument("--section", default="apr", help="docs/benchmarks.md section to write")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -257,26 +318,39 @@ def main() -> None:
     work = args.work / f"{args.minutes:g}min"
     jobs = [(n, {**VARIANTS[n], "budget_clock": args.clock}, work / slug(n)) for n in names]
     if args.seeds > 1:
-        jobs += [(n, {**VARIANTS[n], "seed": k, "budget_clock": args.clock}, work / f"seed{k}" / slug(n))
-                 for k in range(1, args.seeds) for n in SEEDED]
+        jobs += [
+            (n, {**VARIANTS[n], "seed": k, "budget_clock": args.clock}, work / f"seed{k}" / slug(n))
+            for k in range(1, args.seeds)
+            for n in SEEDED
+        ]
     if args.extend_from is not None:
         for _, _, out in jobs:
             start_from_shorter(out, args.work / f"{args.extend_from:g}min" / out.relative_to(work))
     train_pending([(out, ov) for _, ov, out in jobs], scene, nerf, args.minutes, args.parallel)
     results = [result(n, ov, out, scene) for n, ov, out in jobs]
-    rows = results[:len(names)]
+    rows = results[: len(names)]
     md = markdown(rows, args, scene, nerf)
     per_seed = []
     if args.seeds > 1:
         by_name = {r["variant"]: r for r in rows}
-        extra = iter(results[len(names):])
-        per_seed = [{n: by_name[n] for n in SEEDED}] + [{n: next(extra) for n in SEEDED}
-                                                         for _ in range(1, args.seeds)]
+        extra = iter(results[len(names) :])
+        per_seed = [{n: by_name[n] for n in SEEDED}] + [{n: next(extra) for n in SEEDED} for _ in range(1, args.seeds)]
         md += "\n" + seeds_markdown(per_seed)
     print(md)
     if not args.no_write:
-        write_section(args.section, md, {"minutes": args.minutes, "threads": args.threads, "machine": machine(),
-                                         "scene": str(scene), "nerf": str(nerf), "rows": rows, "seeds": per_seed})
+        write_section(
+            args.section,
+            md,
+            {
+                "minutes": args.minutes,
+                "threads": args.threads,
+                "machine": machine(),
+                "scene": str(scene),
+                "nerf": str(nerf),
+                "rows": rows,
+                "seeds": per_seed,
+            },
+        )
 
 
 if __name__ == "__main__":

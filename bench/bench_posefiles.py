@@ -48,25 +48,38 @@ def main() -> None:
             t1 = time.perf_counter()
             s = evaluate_pose_files(p, g, fmt, "12col")
             t2 = time.perf_counter()
-            results["formats"][fmt] = {"write_s": t1 - t0, "read_match_eval_s": t2 - t1,
-                                       "median_r_deg": s["median_r_deg"], "bytes": p.stat().st_size}
+            results["formats"][fmt] = {
+                "write_s": t1 - t0,
+                "read_match_eval_s": t2 - t1,
+                "median_r_deg": s["median_r_deg"],
+                "bytes": p.stat().st_size,
+            }
     # what skipping the SO(3) projection would do: trace angle on the raw (non-orthonormal) matrices
     rel = np.einsum("nji,njk->nik", pred[:, :, :3], gt[:, :, :3])
     raw = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)))
     results["median_r_deg_projected"] = results["formats"]["12col"]["median_r_deg"]
     results["median_r_deg_unprojected"] = float(np.median(raw))
-    lines = [f"Pose files, {n} frames matched by name after reversing the order ({results['machine']}; "
-             "shared 2-core machine, other jobs running).", "",
-             "| format | write (s) | read + match + evaluate (s) | file size (MB) | median rotation error (°) |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"Pose files, {n} frames matched by name after reversing the order ({results['machine']}; "
+        "shared 2-core machine, other jobs running).",
+        "",
+        "| format | write (s) | read + match + evaluate (s) | file size (MB) | median rotation error (°) |",
+        "|---|---|---|---|---|",
+    ]
     for fmt, r in results["formats"].items():
-        lines.append(f"| {fmt} | {r['write_s']:.2f} | {r['read_match_eval_s']:.2f} | {r['bytes'] / 1e6:.1f} | "
-                     f"{r['median_r_deg']:.4f} |")
-    lines += ["", "Predictions: 0.5° rotation noise per axis, then APR-like non-orthonormal matrices (scale "
-              "1 ± 3e-4, entry noise 2e-4). Median rotation error "
-              f"{results['median_r_deg_projected']:.4f}° with the SO(3) projection (what `eval-poses` does), "
-              f"{results['median_r_deg_unprojected']:.4f}° with acos((trace - 1) / 2) on the raw matrices.", "",
-              "Command: `.venv/bin/python -m bench.bench_posefiles --n 20000`"]
+        lines.append(
+            f"| {fmt} | {r['write_s']:.2f} | {r['read_match_eval_s']:.2f} | {r['bytes'] / 1e6:.1f} | "
+            f"{r['median_r_deg']:.4f} |"
+        )
+    lines += [
+        "",
+        "Predictions: 0.5° rotation noise per axis, then APR-like non-orthonormal matrices (scale "
+        "1 ± 3e-4, entry noise 2e-4). Median rotation error "
+        f"{results['median_r_deg_projected']:.4f}° with the SO(3) projection (what `eval-poses` does), "
+        f"{results['median_r_deg_unprojected']:.4f}° with acos((trace - 1) / 2) on the raw matrices.",
+        "",
+        "Command: `.venv/bin/python -m bench.bench_posefiles --n 20000`",
+    ]
     write_section("posefiles", "\n".join(lines), results)
     print("\n".join(lines))
 

@@ -96,8 +96,10 @@ def plot_curves(curves: dict, path) -> None:
             ax.set_title(name)
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Matching loss against pose offset (synthetic test frames, {curves['n_frames']} frames x "
-                 f"{curves['n_dirs']} directions)")
+    fig.suptitle(
+        f"Matching loss against pose offset (synthetic test frames, {curves['n_frames']} frames x "
+        f"{curves['n_dirs']} directions)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -56,10 +56,15 @@ def camera(b: int, hw: tuple[int, int], dev) -> tuple[torch.Tensor, torch.Tensor
 
 
 def nerf_fps(field_kind: str, dev, seconds: float) -> float:
-    spec = {"field": field_kind, "appearance": "histogram", "mapping": "lookup",
-            "aabb": [[-2.0, -2.0, -2.0], [2.0, 2.0, 2.0]]}
-    renderer = NerfRenderer(build_field(spec).to(dev).eval().requires_grad_(False),
-                            Normalization.identity(near=0.0, far=2.0))
+    spec = {
+        "field": field_kind,
+        "appearance": "histogram",
+        "mapping": "lookup",
+        "aabb": [[-2.0, -2.0, -2.0], [2.0, 2.0, 2.0]],
+    }
+    renderer = NerfRenderer(
+        build_field(spec).to(dev).eval().requires_grad_(False), Normalization.identity(near=0.0, far=2.0)
+    )
     pose, k, hist = camera(1, (60, 80), dev)
     with torch.no_grad():
         return rate(lambda: renderer.render(pose, k, (60, 80), hist), dev, seconds)
@@ -75,8 +80,15 @@ def dfnet_steps(dev, seconds: float, autocast: bool) -> float:
         return torch.rand(*s, generator=g).to(dev)
 
     pose, k, hist = camera(n, (h, w), dev)
-    data = TrainData(images=rnd(n, 3, h, w), poses=pose, intrinsics=k, hist=hist, pairs=rnd(n, 3, h, w),
-                     rvs_images=rnd(n, 3, h, w), rvs_poses=pose)
+    data = TrainData(
+        images=rnd(n, 3, h, w),
+        poses=pose,
+        intrinsics=k,
+        hist=hist,
+        pairs=rnd(n, 3, h, w),
+        rvs_images=rnd(n, 3, h, w),
+        rvs_poses=pose,
+    )
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     idx = torch.arange(cfg.batch_size, device=dev)
 
@@ -92,11 +104,15 @@ def localize_ms(dev, seconds: float, refine: int) -> tuple[float, float]:
     img = torch.rand(1, 3, 240, 320, device=dev)
     with torch.no_grad():
         plain = 1000.0 / rate(lambda: model.predict_pose(img), dev, seconds)
-    renderer = NerfRenderer(build_field({"field": "mlp", "appearance": "histogram", "mapping": "lookup"}).to(dev)
-                            .eval().requires_grad_(False), Normalization.identity(near=0.0, far=2.0))
+    renderer = NerfRenderer(
+        build_field({"field": "mlp", "appearance": "histogram", "mapping": "lookup"})
+        .to(dev)
+        .eval()
+        .requires_grad_(False),
+        Normalization.identity(near=0.0, far=2.0),
+    )
     pose, k, hist = camera(1, (240, 320), dev)
-    refined = 1000.0 / rate(lambda: refine_poses(model, renderer, img, pose, k, hist, refine), dev,
-                            seconds, warmup=1)
+    refined = 1000.0 / rate(lambda: refine_poses(model, renderer, img, pose, k, hist, refine), dev, seconds, warmup=1)
     return plain, refined
 
 
@@ -108,9 +124,12 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
     dev = pick_device()
     torch.backends.cudnn.benchmark = dev.type == "cuda"
-    res = {"device": machine(), "nerf_mlp_fps_80x60": nerf_fps("mlp", dev, a.seconds),
-           "nerf_grid_fps_80x60": nerf_fps("grid", dev, a.seconds),
-           "dfnet_train_steps_per_s_240x320": dfnet_steps(dev, a.seconds, autocast=False)}
+    res = {
+        "device": machine(),
+        "nerf_mlp_fps_80x60": nerf_fps("mlp", dev, a.seconds),
+        "nerf_grid_fps_80x60": nerf_fps("grid", dev, a.seconds),
+        "dfnet_train_steps_per_s_240x320": dfnet_steps(dev, a.seconds, autocast=False),
+    }
     if dev.type == "cuda":
         res["dfnet_train_steps_per_s_240x320_bf16"] = dfnet_steps(dev, a.seconds, autocast=True)
     res["localize_ms"], res[f"localize_refine{a.refine}_ms"] = localize_ms(dev, a.seconds, a.refine)
@@ -118,8 +137,12 @@ def main(argv=None) -> dict:
         print(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}")
     if a.write:
         rows = "\n".join(f"| {k} | {v:.2f} |" for k, v in res.items() if isinstance(v, float))
-        write_section("gpu", f"## Paper-preset speed (`bash bench/gpu.sh`)\nDevice: {res['device']}.\n\n"
-                             f"| measurement | value |\n|---|---|\n{rows}\n", res)
+        write_section(
+            "gpu",
+            f"## Paper-preset speed (`bash bench/gpu.sh`)\nDevice: {res['device']}.\n\n"
+            f"| measurement | value |\n|---|---|\n{rows}\n",
+            res,
+        )
     return res
 
 

@@ -42,8 +42,16 @@ from dfnet.training.nerf_config import PRESETS
 
 
 def subset(f: Frames, idx: list[int]) -> Frames:
-    return Frames(tuple(f.names[i] for i in idx), f.indices[idx], f.images[idx], f.world_from_cam_apr[idx],
-                  f.intrinsics[idx], f.histograms[idx], f.hw, f.split)
+    return Frames(
+        tuple(f.names[i] for i in idx),
+        f.indices[idx],
+        f.images[idx],
+        f.world_from_cam_apr[idx],
+        f.intrinsics[idx],
+        f.histograms[idx],
+        f.hw,
+        f.split,
+    )
 
 
 def train_curve(scene_dir: Path, run: Path, cfg, minutes: float, test: Frames, step_min: float) -> list[dict]:
@@ -52,8 +60,9 @@ def train_curve(scene_dir: Path, run: Path, cfg, minutes: float, test: Frames, s
     curve, done = [], 0.0
     while done < minutes - 1e-6:
         done = min(minutes, done + step_min)
-        train_nerf(scene_dir, run, dataclasses.replace(cfg, minutes=done, steps=None), resume=done > step_min,
-                   progress=False)
+        train_nerf(
+            scene_dir, run, dataclasses.replace(cfg, minutes=done, steps=None), resume=done > step_min, progress=False
+        )
         if done >= minutes - 1e-6:
             break
         p = psnr(render_frames(load_nerf(run), test), test.images).mean().item()
@@ -79,8 +88,17 @@ def exposure_outside(scene_dir: Path, names: tuple[str, ...]) -> list[bool]:
     return out
 
 
-def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot: float = 0.015,
-                  lr_trans: float = 0.03, pivot: bool = True, static: bool = True, seed: int = 0) -> dict:
+def pose_recovery(
+    run: Path,
+    test: Frames,
+    n: int = 10,
+    steps: int = 100,
+    lr_rot: float = 0.015,
+    lr_trans: float = 0.03,
+    pivot: bool = True,
+    static: bool = True,
+    seed: int = 0,
+) -> dict:
     """Perturb ``n`` test poses by exactly 10 cm and 5 deg (random directions, camera frame) and minimise the
     photometric MSE of 60x80 renders over a camera-frame update with Adam (cosine-decayed learning rates).
 
@@ -128,13 +146,24 @@ def pose_recovery(run: Path, test: Frames, n: int = 10, steps: int = 100, lr_rot
     with torch.no_grad():
         final = current_pose()
     t1, r1 = pose_errors(final, gt)
-    return {"n": n, "steps": steps, "lr_rot": lr_rot, "lr_trans": lr_trans, "pivot": pivot, "static": static,
-            "nerf": run.name, "nerf_budget": _budget(run),
-            "seconds": round(time.perf_counter() - t_start, 1),
-            "median_t_m_before": float(np.median(t0)), "median_r_deg_before": float(np.median(r0)),
-            "median_t_m_after": float(np.median(t1)), "median_r_deg_after": float(np.median(r1)),
-            "t_m_after": [round(float(v), 4) for v in t1], "r_deg_after": [round(float(v), 3) for v in r1],
-            "pivot_depth_m": [round(float(d), 2) for d in depth]}
+    return {
+        "n": n,
+        "steps": steps,
+        "lr_rot": lr_rot,
+        "lr_trans": lr_trans,
+        "pivot": pivot,
+        "static": static,
+        "nerf": run.name,
+        "nerf_budget": _budget(run),
+        "seconds": round(time.perf_counter() - t_start, 1),
+        "median_t_m_before": float(np.median(t0)),
+        "median_r_deg_before": float(np.median(r0)),
+        "median_t_m_after": float(np.median(t1)),
+        "median_r_deg_after": float(np.median(r1)),
+        "t_m_after": [round(float(v), 4) for v in t1],
+        "r_deg_after": [round(float(v), 3) for v in r1],
+        "pivot_depth_m": [round(float(d), 2) for d in depth],
+    }
 
 
 def _budget(run: Path) -> str:
@@ -143,8 +172,10 @@ def _budget(run: Path) -> str:
 
 
 def row(name: str, r: dict) -> str:
-    return (f"| {name} | {r['test_psnr']:.2f} | {r['test_ssim']:.3f} | {r['fps_80x60']:.2f} | {r['minutes_to_20db']} "
-            f"| {r['minutes_to_24db']} | {r['test_frames']} |")
+    return (
+        f"| {name} | {r['test_psnr']:.2f} | {r['test_ssim']:.3f} | {r['fps_80x60']:.2f} | {r['minutes_to_20db']} "
+        f"| {r['minutes_to_24db']} | {r['test_frames']} |"
+    )
 
 
 def main() -> None:
@@ -155,10 +186,15 @@ def main() -> None:
     ap.add_argument("--scene", type=Path, default=None, help="synthetic scene (made with make_scene if absent)")
     ap.add_argument("--work", type=Path, default=Path("bench-out/nvs"))
     ap.add_argument("--mlp-test-frames", type=int, default=5, help="test frames rendered for the slow MLP")
-    ap.add_argument("--pose-recovery-only", action="store_true",
-                    help="rerun only the pose recovery and update the saved results")
-    ap.add_argument("--pose-nerf", type=Path, default=None,
-                    help="NeRF-H run the pose recovery uses (default: WORK/field-grid, the 5-minute grid run)")
+    ap.add_argument(
+        "--pose-recovery-only", action="store_true", help="rerun only the pose recovery and update the saved results"
+    )
+    ap.add_argument(
+        "--pose-nerf",
+        type=Path,
+        default=None,
+        help="NeRF-H run the pose recovery uses (default: WORK/field-grid, the 5-minute grid run)",
+    )
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     pose_nerf = a.pose_nerf or a.work / "field-grid"
@@ -172,13 +208,17 @@ def main() -> None:
     scene = load_scene(scene_dir)
     test = load_frames(scene, "test", (60, 80))
     load = os.getloadavg()[0]
-    res: dict = {"machine": machine(), "threads": torch.get_num_threads(), "load_at_start": load,
-                 "minutes": a.minutes}
+    res: dict = {"machine": machine(), "threads": torch.get_num_threads(), "load_at_start": load, "minutes": a.minutes}
     base = preset(PRESETS, "synthetic")
     fields = {}
-    for name, cfg, frames in [("grid", base, test),
-                              ("mlp", preset(PRESETS, "synthetic", field="mlp"),
-                               subset(test, torch.linspace(0, len(test) - 1, a.mlp_test_frames).long().tolist()))]:
+    for name, cfg, frames in [
+        ("grid", base, test),
+        (
+            "mlp",
+            preset(PRESETS, "synthetic", field="mlp"),
+            subset(test, torch.linspace(0, len(test) - 1, a.mlp_test_frames).long().tolist()),
+        ),
+    ]:
         run = a.work / f"field-{name}"
         t0 = time.perf_counter()
         # the MLP renders at ~0.1 fps on a CPU: evaluate it at the budget only
@@ -186,9 +226,16 @@ def main() -> None:
         curve = train_curve(scene_dir, run, cfg, a.minutes, frames, step)
         ev = evaluate_nerf(run, "test", frames=frames, fps_renders=5 if name == "grid" else 2)
         curve.append({"minutes": a.minutes, "test_psnr": round(ev["psnr"], 3)})
-        fields[name] = {"test_psnr": ev["psnr"], "test_ssim": ev["ssim"], "fps_80x60": ev["fps_80x60"],
-                        "test_frames": ev["n"], "curve": curve, "minutes_to_20db": time_to(curve, 20.0),
-                        "minutes_to_24db": time_to(curve, 24.0), "wall_s": round(time.perf_counter() - t0)}
+        fields[name] = {
+            "test_psnr": ev["psnr"],
+            "test_ssim": ev["ssim"],
+            "fps_80x60": ev["fps_80x60"],
+            "test_frames": ev["n"],
+            "curve": curve,
+            "minutes_to_20db": time_to(curve, 20.0),
+            "minutes_to_24db": time_to(curve, 24.0),
+            "wall_s": round(time.perf_counter() - t0),
+        }
     res["fields"] = fields
     am = a.appearance_minutes or a.minutes
     outside = exposure_outside(scene_dir, test.names)
@@ -203,8 +250,11 @@ def main() -> None:
         ev = evaluate_nerf(run, "test", frames=test)
         per = ev["psnr_per_frame"]
         inside = [p for i, p in enumerate(per) if i not in idx_out]
-        app[kind] = {"psnr_outside": sum(per[i] for i in idx_out) / max(1, len(idx_out)),
-                     "psnr_inside": sum(inside) / max(1, len(inside)), "psnr_all": ev["psnr"]}
+        app[kind] = {
+            "psnr_outside": sum(per[i] for i in idx_out) / max(1, len(idx_out)),
+            "psnr_inside": sum(inside) / max(1, len(inside)),
+            "psnr_all": ev["psnr"],
+        }
         print(f"  appearance {kind}: {app[kind]}", flush=True)
     res["appearance"] = {"frames_outside": len(idx_out), "minutes": am, **app}
     res["pose_recovery"] = pose_recovery(pose_nerf, test)
@@ -230,31 +280,31 @@ def write_results(res: dict) -> None:
     g, m = fields["grid"], fields["mlp"]
     pr = res["pose_recovery"]
     command = f" (`{pr['command']}`)" if "command" in pr else ""
-    md = f"""## NeRF-H: fields, appearance, pose recovery (`python -m bench.nvs --minutes {res['minutes']:g}`)
+    md = f"""## NeRF-H: fields, appearance, pose recovery (`python -m bench.nvs --minutes {res["minutes"]:g}`)
 
-Synthetic scene (`dfnet make-scene`, 120x160), NeRF trained and evaluated at 60x80; {res['machine']};
-1-min load average {load:.1f} at the start, {res['load_at_end']:.1f} at the end (the CPU was shared).
+Synthetic scene (`dfnet make-scene`, 120x160), NeRF trained and evaluated at 60x80; {res["machine"]};
+1-min load average {load:.1f} at the start, {res["load_at_end"]:.1f} at the end (the CPU was shared).
 
 | field | test PSNR (dB) | SSIM | fps 80x60 | min to 20 dB | min to 24 dB | test frames |
 |---|---|---|---|---|---|---|
 {row("grid", g)}
 {row("mlp (official NeRF-H)", m)}
 
-Grid - MLP: {g['test_psnr'] - m['test_psnr']:+.2f} dB; speed ratio {g['fps_80x60'] / max(m['fps_80x60'], 1e-9):.0f}x.
+Grid - MLP: {g["test_psnr"] - m["test_psnr"]:+.2f} dB; speed ratio {g["fps_80x60"] / max(m["fps_80x60"], 1e-9):.0f}x.
 
 Appearance (grid, {am:g} min each), mean test PSNR on the {n_out} test frames whose exposure is outside
-the training range: histogram {app['histogram']['psnr_outside']:.2f} dB, none {app['none']['psnr_outside']:.2f} dB,
-frame (mean-code fallback) {app['frame']['psnr_outside']:.2f} dB (all test frames: {app['histogram']['psnr_all']:.2f} /
-{app['none']['psnr_all']:.2f} / {app['frame']['psnr_all']:.2f}).
+the training range: histogram {app["histogram"]["psnr_outside"]:.2f} dB, none {app["none"]["psnr_outside"]:.2f} dB,
+frame (mean-code fallback) {app["frame"]["psnr_outside"]:.2f} dB (all test frames: {app["histogram"]["psnr_all"]:.2f} /
+{app["none"]["psnr_all"]:.2f} / {app["frame"]["psnr_all"]:.2f}).
 
-Pose recovery ({pr['n']} test poses, 10 cm / 5 deg, Adam {pr['steps']} steps on 60x80 renders, rotation about
-{'the median rendered depth' if pr['pivot'] else 'the camera centre'}, lr {pr['lr_rot']} rad / {pr['lr_trans']} m,
-{'static colour' if pr.get('static') else 'static + transient colour'}, grid NeRF `{pr.get('nerf', 'field-grid')}`
-trained {pr.get('nerf_budget', '5 min')},
-{pr['seconds']} s):
-median {pr['median_t_m_before'] * 100:.1f} cm / {pr['median_r_deg_before']:.2f} deg ->
-{pr['median_t_m_after'] * 100:.2f} cm / {pr['median_r_deg_after']:.2f} deg{command}.
-Per pose (cm): {', '.join(f"{v * 100:.1f}" for v in pr['t_m_after'])}.
+Pose recovery ({pr["n"]} test poses, 10 cm / 5 deg, Adam {pr["steps"]} steps on 60x80 renders, rotation about
+{"the median rendered depth" if pr["pivot"] else "the camera centre"}, lr {pr["lr_rot"]} rad / {pr["lr_trans"]} m,
+{"static colour" if pr.get("static") else "static + transient colour"}, grid NeRF `{pr.get("nerf", "field-grid")}`
+trained {pr.get("nerf_budget", "5 min")},
+{pr["seconds"]} s):
+median {pr["median_t_m_before"] * 100:.1f} cm / {pr["median_r_deg_before"]:.2f} deg ->
+{pr["median_t_m_after"] * 100:.2f} cm / {pr["median_r_deg_after"]:.2f} deg{command}.
+Per pose (cm): {", ".join(f"{v * 100:.1f}" for v in pr["t_m_after"])}.
 """
     write_section("nvs", md, res)
     print(md)

@@ -38,8 +38,11 @@ def _coverage(query: np.ndarray, train: np.ndarray) -> dict:
     d = np.linalg.norm(query[:, None, :3, 3] - train[None, :, :3, 3], axis=-1)
     cos = np.einsum("qi,ri->qr", query[:, :3, 2], train[:, :3, 2])
     ang = np.where(d < 0.5, np.degrees(np.arccos(np.clip(cos, -1, 1))), 180.0).min(1)
-    return {"median_nearest_train_m": float(np.median(d.min(1))),
-            "median_view_angle_deg": float(np.median(ang)), "p90_view_angle_deg": float(np.percentile(ang, 90))}
+    return {
+        "median_nearest_train_m": float(np.median(d.min(1))),
+        "median_view_angle_deg": float(np.median(ang)),
+        "p90_view_angle_deg": float(np.percentile(ang, 90)),
+    }
 
 
 def main() -> None:
@@ -53,17 +56,25 @@ def main() -> None:
     train = _poses(root, "seq-01")
     res["test"] = _coverage(_poses(root, "seq-02"), train)
     res["unlabeled"] = _coverage(_poses(root, "seq-03"), train)
-    res["sequences"] = {k: {"log2_gain_range": v["log2_gain_range"], "gamma_range": v["gamma_range"],
-                            "transient_fraction": v["transient_fraction"]} for k, v in meta["sequences"].items()}
+    res["sequences"] = {
+        k: {
+            "log2_gain_range": v["log2_gain_range"],
+            "gamma_range": v["gamma_range"],
+            "transient_fraction": v["transient_fraction"],
+        }
+        for k, v in meta["sequences"].items()
+    }
     if args.big_frames:
         n = args.big_frames
         big = _timed(args.work / "big", height=480, width=640, n_train=n, n_test=n, n_unlabeled=n)
         big["frames"] = 3 * n
         res["big"] = big
     d, s = res["default"], res["sequences"]
-    rows = [f"| {k} | {v['log2_gain_range'][0]:+.2f} .. {v['log2_gain_range'][1]:+.2f} | "
-            f"{v['gamma_range'][0]:.2f} .. {v['gamma_range'][1]:.2f} | {v['transient_fraction']:.2f} |"
-            for k, v in s.items()]
+    rows = [
+        f"| {k} | {v['log2_gain_range'][0]:+.2f} .. {v['log2_gain_range'][1]:+.2f} | "
+        f"{v['gamma_range'][0]:.2f} .. {v['gamma_range'][1]:.2f} | {v['transient_fraction']:.2f} |"
+        for k, v in s.items()
+    ]
     md = [
         "## Synthetic scene (`dfnet make-scene`)",
         "",
@@ -74,8 +85,10 @@ def main() -> None:
     ]
     if "big" in res:
         b = res["big"]
-        md.append(f"- {b['frames']} frames at 480x640: {b['wall_s']:.1f} s wall, {b['cpu_s']:.1f} s CPU "
-                  f"({b['cpu_s'] / b['frames']:.2f} s CPU per frame including the shadow maps).")
+        md.append(
+            f"- {b['frames']} frames at 480x640: {b['wall_s']:.1f} s wall, {b['cpu_s']:.1f} s CPU "
+            f"({b['cpu_s'] / b['frames']:.2f} s CPU per frame including the shadow maps)."
+        )
     t, u = res["test"], res["unlabeled"]
     md += [
         f"- test -> nearest train camera: median {t['median_nearest_train_m']:.3f} m; among train cameras "

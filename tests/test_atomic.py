@@ -76,9 +76,14 @@ def test_every_atomic_writer_uses_the_one_helper():
         tree = ast.parse(path.read_text(encoding="utf-8"))
         names = _calls(tree)
         found += [f"{rel}: {n}" for n in sorted(names & private_temp)]
-        os_renames = {node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)
-                      and isinstance(node.value, ast.Name) and node.value.id in ("os", "shutil")
-                      and node.attr in renames | {"move"}}
+        os_renames = {
+            node.attr
+            for node in ast.walk(tree)
+            if isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in ("os", "shutil")
+            and node.attr in renames | {"move"}
+        }
         if rel not in rename_allowed:
             found += [f"{rel}: os/shutil.{n}" for n in sorted(os_renames)]
     assert not found, "write through dfnet.atomic instead:\n  " + "\n  ".join(found)

@@ -6,8 +6,10 @@ from bench.research import dm_ceiling
 
 def test_write_markdown_replaces_appends_above_notes_and_drops(tmp_path):
     docs = tmp_path / "benchmarks.md"
-    docs.write_text("# Benchmarks\n\n<!-- section:a -->\nold a\n<!-- /section:a -->\n\n<!-- section:b -->\nb\n"
-                    f"<!-- /section:b -->\n\n{_report.HAND_WRITTEN_TAIL}\n\nnotes\n")
+    docs.write_text(
+        "# Benchmarks\n\n<!-- section:a -->\nold a\n<!-- /section:a -->\n\n<!-- section:b -->\nb\n"
+        f"<!-- /section:b -->\n\n{_report.HAND_WRITTEN_TAIL}\n\nnotes\n"
+    )
     _report.write_markdown("a", "new a", docs=docs, drop=("a", "b"))
     _report.write_markdown("c", "c", docs=docs)
     text = docs.read_text()
@@ -18,7 +20,11 @@ def test_write_markdown_replaces_appends_above_notes_and_drops(tmp_path):
 
 def test_table_leaves_out_empty_columns():
     assert _report.table(["x", "p", "q"], [["1", "-", "2"], ["3", "-", "-"]]) == [
-        "| x | q |", "|---|---|", "| 1 | 2 |", "| 3 | - |"]
+        "| x | q |",
+        "|---|---|",
+        "| 1 | 2 |",
+        "| 3 | - |",
+    ]
 
 
 def test_dm_section_has_a_column_per_saved_variant():

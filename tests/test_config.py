@@ -16,8 +16,12 @@ from dfnet.training.finetune_config import FinetuneConfig
 from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 from dfnet.training.nerf_config import NerfTrainConfig
 
-STAGES = [(NERF_PRESETS, NerfTrainConfig), (DFNET_PRESETS, DfnetConfig), (FINETUNE_PRESETS, FinetuneConfig),
-          (DEMO_PRESETS, DemoConfig)]
+STAGES = [
+    (NERF_PRESETS, NerfTrainConfig),
+    (DFNET_PRESETS, DfnetConfig),
+    (FINETUNE_PRESETS, FinetuneConfig),
+    (DEMO_PRESETS, DemoConfig),
+]
 
 
 @pytest.mark.parametrize("presets,cls", STAGES)
@@ -53,8 +57,14 @@ def test_finetune_drops_only_its_retired_option():
 
 
 def test_dfnet_config_holds_one_arch_and_reads_old_flat_folders():
-    old = {"backbone": "efficientnet_b0", "width_mult": 0.5, "adapt_channels": 8, "feature_channels": 16,
-           "input_hw": [60, 80], "levels": [0, 2]}  # a config.json 'config' as DFNet runs have always written it
+    old = {
+        "backbone": "efficientnet_b0",
+        "width_mult": 0.5,
+        "adapt_channels": 8,
+        "feature_channels": 16,
+        "input_hw": [60, 80],
+        "levels": [0, 2],
+    }  # a config.json 'config' as DFNet runs have always written it
     cfg = DfnetConfig.from_dict(old)
     assert cfg.arch == DFNetArch("efficientnet_b0", 0.5, 8, 16) and cfg.input_hw == (60, 80) and cfg.levels == (0, 2)
     d = cfg.to_dict()
@@ -72,19 +82,22 @@ def test_nerf_switch_to_mlp_takes_mlp_rates():
     assert preset(NERF_PRESETS, "synthetic", minutes=None).minutes == NERF_PRESETS["synthetic"].minutes
 
 
-@pytest.mark.parametrize("presets,kind,cuda,expected", [
-    (NERF_PRESETS, "synthetic", False, "synthetic"),
-    (NERF_PRESETS, "7scenes", True, "7scenes"),
-    (NERF_PRESETS, "7scenes", False, "7scenes"),  # without a 'cpu' preset: today's choice
-    (NERF_PRESETS, "cambridge", True, "cambridge"),
-    (NERF_PRESETS, "other", True, "7scenes"),
-    (DFNET_PRESETS, "synthetic", True, "synthetic"),
-    (DFNET_PRESETS, "cambridge", False, "cambridge"),
-    (DFNET_PRESETS, "7scenes", False, "7scenes"),
-    (FINETUNE_PRESETS, "synthetic", True, "cpu"),
-    (FINETUNE_PRESETS, "7scenes", False, "cpu"),
-    (FINETUNE_PRESETS, "cambridge", True, "paper"),
-])
+@pytest.mark.parametrize(
+    "presets,kind,cuda,expected",
+    [
+        (NERF_PRESETS, "synthetic", False, "synthetic"),
+        (NERF_PRESETS, "7scenes", True, "7scenes"),
+        (NERF_PRESETS, "7scenes", False, "7scenes"),  # without a 'cpu' preset: today's choice
+        (NERF_PRESETS, "cambridge", True, "cambridge"),
+        (NERF_PRESETS, "other", True, "7scenes"),
+        (DFNET_PRESETS, "synthetic", True, "synthetic"),
+        (DFNET_PRESETS, "cambridge", False, "cambridge"),
+        (DFNET_PRESETS, "7scenes", False, "7scenes"),
+        (FINETUNE_PRESETS, "synthetic", True, "cpu"),
+        (FINETUNE_PRESETS, "7scenes", False, "cpu"),
+        (FINETUNE_PRESETS, "cambridge", True, "paper"),
+    ],
+)
 def test_auto_preset(presets, kind, cuda, expected):
     if kind != "synthetic" and not cuda and "cpu" in presets:
         expected = "cpu"  # real data without a GPU: the stage's CPU preset, once it has one

@@ -174,15 +174,18 @@ FAKE_LAYERS = {"pkg": 0, "pkg.low": 1, "pkg.high": 2}
 
 
 def test_checker_reports_an_upward_import_and_a_two_cycle(tmp_path):
-    _write(tmp_path, {
-        "pkg/__init__.py": "",
-        "pkg/base.py": "",
-        "pkg/low/__init__.py": "",
-        "pkg/low/a.py": "from pkg.low import b\n",
-        "pkg/low/b.py": "def f():\n    from . import a\n    from pkg.high.c import g\n",  # function-level
-        "pkg/high/__init__.py": "",
-        "pkg/high/c.py": "import pkg.low\nfrom pkg import base\n\ndef g():\n    pass\n",
-    })
+    _write(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/base.py": "",
+            "pkg/low/__init__.py": "",
+            "pkg/low/a.py": "from pkg.low import b\n",
+            "pkg/low/b.py": "def f():\n    from . import a\n    from pkg.high.c import g\n",  # function-level
+            "pkg/high/__init__.py": "",
+            "pkg/high/c.py": "import pkg.low\nfrom pkg import base\n\ndef g():\n    pass\n",
+        },
+    )
     problems = structure_problems(tmp_path, "pkg", FAKE_LAYERS)
     assert problems == [
         "pkg.low.b (layer 1) imports higher layer pkg.high.c (layer 2)",
@@ -191,15 +194,18 @@ def test_checker_reports_an_upward_import_and_a_two_cycle(tmp_path):
 
 
 def test_checker_reports_longer_cycles_relative_imports_and_unplaced_modules(tmp_path):
-    _write(tmp_path, {
-        "pkg/__init__.py": "",
-        "pkg/extra.py": "",
-        "pkg/low/__init__.py": "from .x import X\n",
-        "pkg/low/x.py": "from ..low.y import Y\nX = 1\n",
-        "pkg/low/y.py": "from pkg.low.z import Z\nY = 1\n",
-        "pkg/low/z.py": "import pkg.low.x\nZ = 1\n",
-        "pkg/high/__init__.py": "from pkg.low import X\n",  # downward: fine
-    })
+    _write(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/extra.py": "",
+            "pkg/low/__init__.py": "from .x import X\n",
+            "pkg/low/x.py": "from ..low.y import Y\nX = 1\n",
+            "pkg/low/y.py": "from pkg.low.z import Z\nY = 1\n",
+            "pkg/low/z.py": "import pkg.low.x\nZ = 1\n",
+            "pkg/high/__init__.py": "from pkg.low import X\n",  # downward: fine
+        },
+    )
     layers = {"pkg.low": 1, "pkg.high": 2}
     problems = structure_problems(tmp_path, "pkg", layers)
     assert problems == [
@@ -210,14 +216,17 @@ def test_checker_reports_longer_cycles_relative_imports_and_unplaced_modules(tmp
 
 
 def test_checker_passes_a_clean_package(tmp_path):
-    _write(tmp_path, {
-        "pkg/__init__.py": "",
-        "pkg/low/__init__.py": "",
-        "pkg/low/a.py": "import os\nfrom pkg.low import b\n",
-        "pkg/low/b.py": "import pkg\n",
-        "pkg/high/__init__.py": "",
-        "pkg/high/c.py": "from pkg.low.a import thing\n",
-    })
+    _write(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/low/__init__.py": "",
+            "pkg/low/a.py": "import os\nfrom pkg.low import b\n",
+            "pkg/low/b.py": "import pkg\n",
+            "pkg/high/__init__.py": "",
+            "pkg/high/c.py": "from pkg.low.a import thing\n",
+        },
+    )
     assert structure_problems(tmp_path, "pkg", FAKE_LAYERS) == []
 
 
@@ -244,12 +253,17 @@ def test_no_function_over_80_lines():
 def test_long_function_check_counts_from_def_to_last_line_nested_functions_too(tmp_path):
     body = "".join(f"    x{i} = {i}\n" for i in range(79))  # with its def line, 80 lines: allowed
     nested = body.replace("    ", "            ")
-    _write(tmp_path, {
-        "pkg/__init__.py": "",
-        "pkg/m.py": (f"@staticmethod\ndef ok():\n{body}\n\ndef too_long():\n{body}    y = 1\n\n\n"
-                     f"class C:\n    async def method(self):\n        def inner():\n{nested}            z = 2\n"
-                     "        return inner\n"),
-    })
+    _write(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/m.py": (
+                f"@staticmethod\ndef ok():\n{body}\n\ndef too_long():\n{body}    y = 1\n\n\n"
+                f"class C:\n    async def method(self):\n        def inner():\n{nested}            z = 2\n"
+                "        return inner\n"
+            ),
+        },
+    )
     assert long_functions(tmp_path, "pkg") == [
         "pkg/m.py:168 method (83 lines)",
         "pkg/m.py:169 inner (81 lines)",

@@ -63,14 +63,21 @@ def main() -> None:
         from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
         log(f"training NeRF-H on the 25 even frames for {args.nerf_steps} steps")
-        train_nerf(data, nerf, preset(NERF_PRESETS, "synthetic", steps=args.nerf_steps),
-                   resume=(nerf / "checkpoint.pt").is_file())
+        train_nerf(
+            data,
+            nerf,
+            preset(NERF_PRESETS, "synthetic", steps=args.nerf_steps),
+            resume=(nerf / "checkpoint.pt").is_file(),
+        )
     work = args.work / f"{args.minutes:g}min"
     common = dict(budget_clock="process", val_fraction=0.1, rvs_every=20)
-    rows = [run_variant(name, {**over, **common}, data, nerf, work, args.minutes) for name, over in [
-        ("baseline", dict(triplet="none", rvs=False, render_pairs=False)),
-        ("dfnet (mining+rvs)", dict(triplet="mining", rvs=True)),
-    ]]
+    rows = [
+        run_variant(name, {**over, **common}, data, nerf, work, args.minutes)
+        for name, over in [
+            ("baseline", dict(triplet="none", rvs=False, render_pairs=False)),
+            ("dfnet (mining+rvs)", dict(triplet="mining", rvs=True)),
+        ]
+    ]
     lines = [
         "## DFNet on real frames: 7-Scenes redkitchen seq-01 150-199",
         "",
@@ -84,8 +91,10 @@ def main() -> None:
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r['variant']} | {r['median_t_m']:.3f} | {r['median_r_deg']:.2f} | {r['mean_t_m']:.3f} | "
-                     f"{r['mean_r_deg']:.2f} | {r['epochs']} | {r['steps']} |")
+        lines.append(
+            f"| {r['variant']} | {r['median_t_m']:.3f} | {r['median_r_deg']:.2f} | {r['mean_t_m']:.3f} | "
+            f"{r['mean_r_deg']:.2f} | {r['epochs']} | {r['steps']} |"
+        )
     md = "\n".join(lines)
     print(md)
     if not args.no_write:

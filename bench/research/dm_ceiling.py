@@ -54,13 +54,24 @@ def pseudo_labels(loc: RunLocalizer, frames: Frames, steps: int, batch: int = 20
     """Poses of ``frames`` after ``steps`` of photometric refinement from the regressor's predictions."""
     loc.refine_config = refine_config_for_run(loc.info, "photometric")
     init = loc.predict_apr(frames.images)
-    return torch.cat([loc.refine(frames.images[s], init[s], frames.intrinsics[s], frames.histograms[s],
-                                 steps).world_from_cam_apr
-                      for s in (slice(i, i + batch) for i in range(0, len(frames), batch))])
+    return torch.cat(
+        [
+            loc.refine(frames.images[s], init[s], frames.intrinsics[s], frames.histograms[s], steps).world_from_cam_apr
+            for s in (slice(i, i + batch) for i in range(0, len(frames), batch))
+        ]
+    )
 
 
-def fine_tune_on(run: Path, frames: Frames, targets: torch.Tensor, test: Frames, lr: float, epochs: int,
-                 every: int = 5, seed: int = 0) -> list[dict]:
+def fine_tune_on(
+    run: Path,
+    frames: Frames,
+    targets: torch.Tensor,
+    test: Frames,
+    lr: float,
+    epochs: int,
+    every: int = 5,
+    seed: int = 0,
+) -> list[dict]:
     """Pose-loss fine-tuning of the run's regressor on ``frames`` toward ``targets`` (B, 3, 4); the test
     medians every ``every`` epochs."""
     model = load_dfnet(run, "cpu")
@@ -73,7 +84,7 @@ def fine_tune_on(run: Path, frames: Frames, targets: torch.Tensor, test: Frames,
     def on_test() -> list[float]:
         model.eval()
         with torch.no_grad():
-            pred = torch.cat([predicted_pose(model, test.images[i:i + 32]) for i in range(0, len(test), 32)])
+            pred = torch.cat([predicted_pose(model, test.images[i : i + 32]) for i in range(0, len(test), 32)])
         model.train()
         freeze_batchnorm(model)
         return medians(pred, test.world_from_cam_apr)
@@ -82,7 +93,7 @@ def fine_tune_on(run: Path, frames: Frames, targets: torch.Tensor, test: Frames,
     for epoch in range(1, epochs + 1):
         perm = torch.randperm(len(frames), generator=g)
         for i in range(0, len(frames), 4):
-            idx = perm[i:i + 4]
+            idx = perm[i : i + 4]
             loss = torch.nn.functional.mse_loss(model.predict_pose(frames.images[idx]), goal[idx])
             opt.zero_grad()
             loss.backward()
@@ -92,8 +103,9 @@ def fine_tune_on(run: Path, frames: Frames, targets: torch.Tensor, test: Frames,
     return curve
 
 
-def fit_few(loc: RunLocalizer, frames: Frames, n: int, steps: int, lr: float = 1e-5, every: int = 100,
-            seed: int = 0) -> list[dict]:
+def fit_few(
+    loc: RunLocalizer, frames: Frames, n: int, steps: int, lr: float = 1e-5, every: int = 100, seed: int = 0
+) -> list[dict]:
     """DFNet_dm's feature-matching steps (batch 1) on ``n`` evenly spread ``frames`` only: their mean L_dm and
     median pose error every ``every`` steps (the frames it trains on, so this measures the loss, not
     generalisation)."""
@@ -115,8 +127,7 @@ def fit_few(loc: RunLocalizer, frames: Frames, n: int, steps: int, lr: float = 1
 
     curve = [record(0)]
     for step in range(1, steps + 1):
-        finetune_step(model, extractor, loc.renderer, frames, sub[torch.randint(n, (1,), generator=g)], mc, opt,
-                      params)
+        finetune_step(model, extractor, loc.renderer, frames, sub[torch.randint(n, (1,), generator=g)], mc, opt, params)
         if step % every == 0:
             curve.append(record(step))
     return curve
@@ -134,8 +145,11 @@ def main() -> None:
     ap.add_argument("--fit-steps", type=int, default=400, help="DFNet_dm steps of the L_dm fitting check")
     add_section_args(ap, "dm-ceiling")
     ap.add_argument("--note", default="", help="where the runs come from, printed with the results")
-    ap.add_argument("--render-only", action="store_true",
-                    help="only rebuild the dm-ceiling section from the saved docs/bench-dm-ceiling*.json")
+    ap.add_argument(
+        "--render-only",
+        action="store_true",
+        help="only rebuild the dm-ceiling section from the saved docs/bench-dm-ceiling*.json",
+    )
     a = ap.parse_args()
     if a.render_only:
         render()
@@ -149,21 +163,35 @@ def main() -> None:
     unlabeled, test = load_frames(scene, "unlabeled", loc.hw), load_frames(scene, "test", loc.hw)
     before = medians(loc.predict_apr(unlabeled.images), unlabeled.world_from_cam_apr)
     labels = pseudo_labels(loc, unlabeled, a.refine_steps)
-    res = {"machine": machine(), "dfnet": str(a.dfnet), "lr": a.lr, "epochs": a.epochs,
-           "refine_steps": a.refine_steps, "unlabeled_before": before,
-           "pseudo_labels": medians(labels, unlabeled.world_from_cam_apr),
-           "pseudo": fine_tune_on(a.dfnet, unlabeled, labels, test, a.lr, a.epochs),
-           "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam_apr, test, a.lr, a.epochs),
-           "fit": fit_few(loc, unlabeled, a.fit_frames, a.fit_steps),
-           "cpu_s": round(time.process_time() - t0)}
-    res.update(command=command_line("bench.research.dm_ceiling", sys.argv[1:], drop=("--note",)), note=a.note,
-               title=a.title, n_unlabeled=len(unlabeled), fit_frames=a.fit_frames)
+    res = {
+        "machine": machine(),
+        "dfnet": str(a.dfnet),
+        "lr": a.lr,
+        "epochs": a.epochs,
+        "refine_steps": a.refine_steps,
+        "unlabeled_before": before,
+        "pseudo_labels": medians(labels, unlabeled.world_from_cam_apr),
+        "pseudo": fine_tune_on(a.dfnet, unlabeled, labels, test, a.lr, a.epochs),
+        "true": fine_tune_on(a.dfnet, unlabeled, unlabeled.world_from_cam_apr, test, a.lr, a.epochs),
+        "fit": fit_few(loc, unlabeled, a.fit_frames, a.fit_steps),
+        "cpu_s": round(time.process_time() - t0),
+    }
+    res.update(
+        command=command_line("bench.research.dm_ceiling", sys.argv[1:], drop=("--note",)),
+        note=a.note,
+        title=a.title,
+        n_unlabeled=len(unlabeled),
+        fit_frames=a.fit_frames,
+    )
     save_results(a.section, res)
     render()
 
 
-VARIANTS = {"dm-ceiling": "route walk", "dm-ceiling-unl-test": "unlabeled on the test walk",
-            "dm-ceiling-demo": "the demo's DFNet"}
+VARIANTS = {
+    "dm-ceiling": "route walk",
+    "dm-ceiling-unl-test": "unlabeled on the test walk",
+    "dm-ceiling-demo": "the demo's DFNet",
+}
 """The saved variants (``--section`` of each run, so docs/bench-SECTION.json) and their column headings in
 the ``dm-ceiling`` section, in column order; another saved docs/bench-dm-ceiling-*.json gets a column after
 these, headed by its ``--title``."""
@@ -185,17 +213,42 @@ def markdown(variants: dict[str, dict]) -> str:
     """The ``dm-ceiling`` section: one column per saved variant (two for the epoch table)."""
     cols = {n: VARIANTS.get(n) or r.get("title") or n for n, r in variants.items()}
     vs = list(variants.values())
-    lines = [heading("Fine-tuning on the unlabeled sequence: what it can reach at most"), "",
-             "The DFNet run's pose regressor (BatchNorm frozen) fine-tuned on the unlabeled frames with the pose "
-             "loss (batch 4) toward pseudo-labels from photometric refinement of its own predictions, or toward "
-             "their true poses (which the clean protocol never has). One column per variant; each is "
-             "docs/bench-SECTION.json, written by its command below; `python -m bench.research.dm_ceiling "
-             "--render-only` rebuilds this section from those files.", "",
-             *table(["variant", "section", "machine, CPU time", "unlabeled frames", "Adam lr, epochs",
-                     "refinement steps", "unlabeled median before", "pseudo-labels"],
-                    [[cols[n], f"`{n}`", f"{r['machine']}; one thread, {r['cpu_s']} CPU-s",
-                      str(r.get("n_unlabeled", "-")), f"{r['lr']:g}, {r['epochs']}", str(r["refine_steps"]),
-                      _pose(r["unlabeled_before"]), _pose(r["pseudo_labels"])] for n, r in variants.items()]), ""]
+    lines = [
+        heading("Fine-tuning on the unlabeled sequence: what it can reach at most"),
+        "",
+        "The DFNet run's pose regressor (BatchNorm frozen) fine-tuned on the unlabeled frames with the pose "
+        "loss (batch 4) toward pseudo-labels from photometric refinement of its own predictions, or toward "
+        "their true poses (which the clean protocol never has). One column per variant; each is "
+        "docs/bench-SECTION.json, written by its command below; `python -m bench.research.dm_ceiling "
+        "--render-only` rebuilds this section from those files.",
+        "",
+        *table(
+            [
+                "variant",
+                "section",
+                "machine, CPU time",
+                "unlabeled frames",
+                "Adam lr, epochs",
+                "refinement steps",
+                "unlabeled median before",
+                "pseudo-labels",
+            ],
+            [
+                [
+                    cols[n],
+                    f"`{n}`",
+                    f"{r['machine']}; one thread, {r['cpu_s']} CPU-s",
+                    str(r.get("n_unlabeled", "-")),
+                    f"{r['lr']:g}, {r['epochs']}",
+                    str(r["refine_steps"]),
+                    _pose(r["unlabeled_before"]),
+                    _pose(r["pseudo_labels"]),
+                ]
+                for n, r in variants.items()
+            ],
+        ),
+        "",
+    ]
     for n, r in variants.items():
         what = f" ({r['title']})" if r.get("title") else ""
         note = f" {r['note']}" if r.get("note") else ""
@@ -206,21 +259,34 @@ def markdown(variants: dict[str, dict]) -> str:
         x = next((x for x in curve if x[key] == value), None)
         return "-" if x is None else _pose(x["test"])
 
-    lines += ["", "Test median as the fine-tuning trains:", "",
-              *table(["epoch", *(f"{c}: {k}" for c in cols.values() for k in ("pseudo-labels", "true poses"))],
-                     [[str(e), *(at(r[k], "epoch", e) for r in vs for k in ("pseudo", "true"))] for e in epochs])]
+    lines += [
+        "",
+        "Test median as the fine-tuning trains:",
+        "",
+        *table(
+            ["epoch", *(f"{c}: {k}" for c in cols.values() for k in ("pseudo-labels", "true poses"))],
+            [[str(e), *(at(r[k], "epoch", e) for r in vs for k in ("pseudo", "true"))] for e in epochs],
+        ),
+    ]
     steps = list(dict.fromkeys(f["step"] for r in vs for f in r["fit"]))
 
     def fit(r: dict, step: int) -> str:
         f = next((f for f in r["fit"] if f["step"] == step), None)
         return "-" if f is None else f"{f['loss']:.4f}, {_pose(f['median'])}"
 
-    lines += ["", "L_dm fitting check: DFNet_dm's own steps (feature matching, Adam 1e-5, batch 1) on a few "
-              "unlabeled frames only (" + ", ".join(f"{cols[n]}: {r.get('fit_frames', '-')}" for n, r in
-                                                     variants.items()) + "); their mean L_dm and median error "
-              "as it fits them.", "",
-              *table(["step", *(f"{c}: L_dm, median error" for c in cols.values())],
-                     [[str(s), *(fit(r, s) for r in vs)] for s in steps])]
+    lines += [
+        "",
+        "L_dm fitting check: DFNet_dm's own steps (feature matching, Adam 1e-5, batch 1) on a few "
+        "unlabeled frames only ("
+        + ", ".join(f"{cols[n]}: {r.get('fit_frames', '-')}" for n, r in variants.items())
+        + "); their mean L_dm and median error "
+        "as it fits them.",
+        "",
+        *table(
+            ["step", *(f"{c}: L_dm, median error" for c in cols.values())],
+            [[str(s), *(fit(r, s) for r in vs)] for s in steps],
+        ),
+    ]
     return "\n".join(lines)
 
 

@@ -127,5 +127,6 @@ def auto_preset(presets: Mapping[str, Any], kind: str, cuda: bool) -> str:
     for name in wanted:
         if name in presets:
             return name
-    raise ConfigError(f"no preset for {kind!r} data (tried {', '.join(wanted)}); choose one of "
-                      f"{', '.join(sorted(presets))}")
+    raise ConfigError(
+        f"no preset for {kind!r} data (tried {', '.join(wanted)}); choose one of {', '.join(sorted(presets))}"
+    )

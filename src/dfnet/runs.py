@@ -27,8 +27,17 @@ from typing import Any, ClassVar
 from dfnet.atomic import atomic_write_json
 from dfnet.errors import ConfigError
 
-__all__ = ["STAGES", "DfnetRun", "FinetuneRun", "NerfRun", "RetrievalRun", "Run", "load_run", "run_from_json",
-           "write_run"]
+__all__ = [
+    "STAGES",
+    "DfnetRun",
+    "FinetuneRun",
+    "NerfRun",
+    "RetrievalRun",
+    "Run",
+    "load_run",
+    "run_from_json",
+    "write_run",
+]
 
 STAGES = ("nerf", "dfnet", "finetune", "retrieval")
 """Stage names as written in ``config.json``."""
@@ -119,8 +128,13 @@ class NerfRun(Run):
 
     @classmethod
     def _from_json(cls, path: Path, d: Mapping[str, Any], where: str) -> NerfRun:
-        return cls(path=path, config=d["config"], data=_path(d.get("data")), label=d.get("label"),
-                   hw=_hw(_required(d, "hw", where), where, "hw"))
+        return cls(
+            path=path,
+            config=d["config"],
+            data=_path(d.get("data")),
+            label=d.get("label"),
+            hw=_hw(_required(d, "hw", where), where, "hw"),
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -152,8 +166,9 @@ class DfnetRun(Run):
 
     @classmethod
     def _from_json(cls, path: Path, d: Mapping[str, Any], where: str) -> DfnetRun:
-        return cls(path=path, config=d["config"], data=_path(d.get("data")), label=d.get("label"),
-                   nerf=_path(d.get("nerf")))
+        return cls(
+            path=path, config=d["config"], data=_path(d.get("data")), label=d.get("label"), nerf=_path(d.get("nerf"))
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -187,8 +202,14 @@ class FinetuneRun(Run):
         return "Direct-PN+U-style (photometric)" if self.config.get("matching") == "photometric" else "DFNet_dm"
 
     def _stage_json(self) -> dict[str, Any]:
-        return {"nerf": str(self.nerf), "dfnet_run": str(self.dfnet_run), "dfnet": self.source.to_json(),
-                "protocol": self.protocol, "unlabeled": dict(self.unlabeled), "input_hw": list(self.input_hw)}
+        return {
+            "nerf": str(self.nerf),
+            "dfnet_run": str(self.dfnet_run),
+            "dfnet": self.source.to_json(),
+            "protocol": self.protocol,
+            "unlabeled": dict(self.unlabeled),
+            "input_hw": list(self.input_hw),
+        }
 
     @classmethod
     def _from_json(cls, path: Path, d: Mapping[str, Any], where: str) -> FinetuneRun:
@@ -196,10 +217,18 @@ class FinetuneRun(Run):
         source = run_from_json(src_path, _required(d, "dfnet", where), f"{where} ('dfnet')")
         if not isinstance(source, DfnetRun | FinetuneRun):
             raise ConfigError(f"{where}: 'dfnet' must describe a DFNet run, found a {source.stage!r} run")
-        return cls(path=path, config=d["config"], data=_path(d.get("data")), label=d.get("label"),
-                   nerf=Path(_required(d, "nerf", where)), dfnet_run=src_path, source=source,
-                   protocol=str(_required(d, "protocol", where)), unlabeled=d.get("unlabeled") or {},
-                   input_hw=_hw(_required(d, "input_hw", where), where, "input_hw"))
+        return cls(
+            path=path,
+            config=d["config"],
+            data=_path(d.get("data")),
+            label=d.get("label"),
+            nerf=Path(_required(d, "nerf", where)),
+            dfnet_run=src_path,
+            source=source,
+            protocol=str(_required(d, "protocol", where)),
+            unlabeled=d.get("unlabeled") or {},
+            input_hw=_hw(_required(d, "input_hw", where), where, "input_hw"),
+        )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -226,7 +255,8 @@ class RetrievalRun(Run):
 
 
 _CLASSES: dict[str, type[NerfRun | DfnetRun | FinetuneRun | RetrievalRun]] = {
-    c.stage: c for c in (NerfRun, DfnetRun, FinetuneRun, RetrievalRun)}
+    c.stage: c for c in (NerfRun, DfnetRun, FinetuneRun, RetrievalRun)
+}
 
 
 def _required(d: Mapping[str, Any], key: str, where: str) -> Any:

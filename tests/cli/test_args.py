@@ -22,8 +22,9 @@ def _option(path: tuple[str, ...], dest: str):
     return next(a for a in parser._actions if a.dest == dest)
 
 
-@pytest.mark.parametrize("path,presets", [(("nerf", "train"), NERF_PRESETS), (("train",), DFNET_PRESETS),
-                                          (("finetune",), FINETUNE_PRESETS)])
+@pytest.mark.parametrize(
+    "path,presets", [(("nerf", "train"), NERF_PRESETS), (("train",), DFNET_PRESETS), (("finetune",), FINETUNE_PRESETS)]
+)
 def test_every_stage_has_preset_auto_from_its_presets(path, presets):
     opt = _option(path, "preset")
     assert opt.default == "auto" and list(opt.choices) == ["auto", *presets]
@@ -46,6 +47,8 @@ def test_bad_choice_is_a_usage_error(capsys):
 
 
 def test_top_level_help_imports_no_library():
-    code = ("import sys; from dfnet.cli.main import build_parser, discover_commands; "
-            "build_parser(discover_commands()); assert 'torch' not in sys.modules, 'torch imported'")
+    code = (
+        "import sys; from dfnet.cli.main import build_parser, discover_commands; "
+        "build_parser(discover_commands()); assert 'torch' not in sys.modules, 'torch imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

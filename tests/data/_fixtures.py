@@ -42,8 +42,15 @@ def write_pose4x4(path: Path, pose: np.ndarray, crlf: bool = False) -> None:
     path.write_text(nl.join("\t".join(f"{v:.9e}" for v in row) for row in m) + nl, newline="")
 
 
-def write_7scenes(root: Path, seqs: dict[int, int], splits: dict[str, list[int]] | None = None,
-                  hw=(12, 16), intrinsics: tuple | None = None, depth: bool = False, seed: int = 0) -> np.ndarray:
+def write_7scenes(
+    root: Path,
+    seqs: dict[int, int],
+    splits: dict[str, list[int]] | None = None,
+    hw=(12, 16),
+    intrinsics: tuple | None = None,
+    depth: bool = False,
+    seed: int = 0,
+) -> np.ndarray:
     """seq number -> frame count. Returns the poses written (in sequence, frame order)."""
     root.mkdir(parents=True, exist_ok=True)
     total = sum(seqs.values())

@@ -61,7 +61,10 @@ def test_depths_of_points_hand_case():
 def test_auto_uses_train_split_and_normalization_override(tmp_path):
     write_7scenes(tmp_path, {1: 4, 2: 3}, {"Train": [1], "Test": [2]})
     s = load_scene(tmp_path)
-    np.testing.assert_allclose(np.asarray(s.normalization.avg_world_from_cam),
-                               average_poses(s.world_from_cam_raw[s.split("train")]), atol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(s.normalization.avg_world_from_cam),
+        average_poses(s.world_from_cam_raw[s.split("train")]),
+        atol=1e-12,
+    )
     fixed = Normalization.identity(near=0.1, far=3.0)
     assert load_scene(tmp_path, normalization=fixed).normalization == fixed

@@ -81,14 +81,17 @@ def test_corrupt_image_on_decode(seven, kind):
     assert err.path == p
 
 
-@pytest.mark.parametrize("text,match", [
-    ("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0\n", r"expected 12 or 16 numbers, found 15"),
-    ("1 0 0 0\n0 1 0 0\n0 0 1 nan\n0 0 0 1\n", r":3: expected a finite value"),
-    ("1 0 0 0\n0 1 0 0\n0 0 1 inf\n0 0 0 1\n", r":3: expected a finite value"),
-    ("1 0 0 0\n0 1 0 0\n0 0 x 0\n0 0 0 1\n", r":3: expected a number, found 'x'"),
-    ("2 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n", r"rotation is not one|not a rotation"),
-    ("-1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n", r"not a rotation .*det = -1"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0\n", r"expected 12 or 16 numbers, found 15"),
+        ("1 0 0 0\n0 1 0 0\n0 0 1 nan\n0 0 0 1\n", r":3: expected a finite value"),
+        ("1 0 0 0\n0 1 0 0\n0 0 1 inf\n0 0 0 1\n", r":3: expected a finite value"),
+        ("1 0 0 0\n0 1 0 0\n0 0 x 0\n0 0 0 1\n", r":3: expected a number, found 'x'"),
+        ("2 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n", r"rotation is not one|not a rotation"),
+        ("-1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n", r"not a rotation .*det = -1"),
+    ],
+)
 def test_bad_pose_file(seven, text, match):
     p = seven / "seq-01" / "frame-000001.pose.txt"
     p.write_text(text)
@@ -108,8 +111,13 @@ def test_rotation_tolerance(seven):
 
 
 def test_cambridge_field_count(tmp_path):
-    lines = ["Visual Landmark Dataset V1", "ImageFile, Camera Position [X Y Z W P Q R]", "",
-             "seq1/frame00001.png 1 2 3 1 0 0 0", "seq1/frame00002.png 1 2 3 1 0 0"]
+    lines = [
+        "Visual Landmark Dataset V1",
+        "ImageFile, Camera Position [X Y Z W P Q R]",
+        "",
+        "seq1/frame00001.png 1 2 3 1 0 0 0",
+        "seq1/frame00002.png 1 2 3 1 0 0",
+    ]
     (tmp_path / "dataset_train.txt").write_text("\n".join(lines) + "\n")
     _raises(r"dataset_train.txt:5: expected 8 fields 'ImageFile X Y Z W P Q R', found 7", load_scene, tmp_path)
     lines[-1] = "seq1/frame00002.png 1 2 3 0 0 0 0"
@@ -119,8 +127,9 @@ def test_cambridge_field_count(tmp_path):
 
 def test_transforms_missing_images(tmp_path):
     write_transforms(tmp_path, n=5, missing=(1, 3))
-    err = _raises(r"transforms.json: 2 of 5 frames name missing images: images/f1.png, images/f3.png", load_scene,
-                  tmp_path)
+    err = _raises(
+        r"transforms.json: 2 of 5 frames name missing images: images/f1.png, images/f3.png", load_scene, tmp_path
+    )
     assert err.path.name == "transforms.json"
     s = load_scene(tmp_path, skip_missing=True)
     assert s.names == ("images/f0.png", "images/f2.png", "images/f4.png")

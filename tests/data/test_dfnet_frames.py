@@ -47,8 +47,24 @@ def test_apr_and_nerf_frames_match_official_chain():
 
 def test_cli_poses_apr_and_raw(tmp_path, capsys):
     out = tmp_path / "apr.txt"
-    assert main(["data", "poses", str(KITCHEN), "--split", "all", "--frame", "apr", "--dfnet-setup", str(SETUP),
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "data",
+                "poses",
+                str(KITCHEN),
+                "--split",
+                "all",
+                "--frame",
+                "apr",
+                "--dfnet-setup",
+                str(SETUP),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = [ln.split() for ln in out.read_text().splitlines()]
     assert len(rows) == 50 and all(len(r) == 13 for r in rows)
     apr, _ = official_chain([KITCHEN / r[0].replace(".color.png", ".pose.txt") for r in rows])
@@ -57,8 +73,9 @@ def test_cli_poses_apr_and_raw(tmp_path, capsys):
     raw = tmp_path / "raw.txt"
     assert main(["data", "poses", str(KITCHEN), "--frame", "raw", "--out", str(raw)]) == 0
     for r in [ln.split() for ln in raw.read_text().splitlines()][::7]:
-        np.testing.assert_array_equal(np.asarray(r[1:], float), np.loadtxt(KITCHEN / r[0].replace(
-            ".color.png", ".pose.txt"))[:3].ravel())
+        np.testing.assert_array_equal(
+            np.asarray(r[1:], float), np.loadtxt(KITCHEN / r[0].replace(".color.png", ".pose.txt"))[:3].ravel()
+        )
 
 
 def test_setup_folder_errors(tmp_path):

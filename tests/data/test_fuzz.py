@@ -23,25 +23,57 @@ from dfnet.data.loading import load_scene
 from dfnet.errors import DataError
 from tests.data._fixtures import write_7scenes, write_colmap, write_dsac, write_llff, write_transforms
 
-FUZZ = settings(max_examples=int(os.environ.get("DFNET_FUZZ_EXAMPLES", "25")), deadline=None,
-                derandomize=os.environ.get("DFNET_FUZZ_RANDOM") is None,
-                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-NASTY = ["nan", "inf", "-inf", "1e309", "-1e400", "", "x", "0", "-1", "1e-320", "99999999999999999999999", "\x00",
-         "sequence", "sequence99", "#", "\r\n", " ", "1 2", "-0", "1e5", "[]", "{}", "null", "\"a\"", "true"]
+FUZZ = settings(
+    max_examples=int(os.environ.get("DFNET_FUZZ_EXAMPLES", "25")),
+    deadline=None,
+    derandomize=os.environ.get("DFNET_FUZZ_RANDOM") is None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+NASTY = [
+    "nan",
+    "inf",
+    "-inf",
+    "1e309",
+    "-1e400",
+    "",
+    "x",
+    "0",
+    "-1",
+    "1e-320",
+    "99999999999999999999999",
+    "\x00",
+    "sequence",
+    "sequence99",
+    "#",
+    "\r\n",
+    " ",
+    "1 2",
+    "-0",
+    "1e5",
+    "[]",
+    "{}",
+    "null",
+    '"a"',
+    "true",
+]
 
-op = st.tuples(st.sampled_from(["replace", "insert", "delete", "truncate", "token"]), st.floats(0, 1),
-               st.binary(min_size=1, max_size=8), st.sampled_from(NASTY))
+op = st.tuples(
+    st.sampled_from(["replace", "insert", "delete", "truncate", "token"]),
+    st.floats(0, 1),
+    st.binary(min_size=1, max_size=8),
+    st.sampled_from(NASTY),
+)
 
 
 def mutate(data: bytes, ops) -> bytes:
     for kind, where, payload, token in ops:
         i = int(where * len(data))
         if kind == "replace":
-            data = data[:i] + payload + data[i + len(payload):]
+            data = data[:i] + payload + data[i + len(payload) :]
         elif kind == "insert":
             data = data[:i] + payload + data[i:]
         elif kind == "delete":
-            data = data[:i] + data[i + len(payload):]
+            data = data[:i] + data[i + len(payload) :]
         elif kind == "truncate":
             data = data[:i]
         else:
@@ -53,7 +85,7 @@ def mutate(data: bytes, ops) -> bytes:
 
 
 json_value = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**20, 10**20) | st.floats(allow_nan=True) | st.text(max_size=5),
+    st.none() | st.booleans() | st.integers(-(10**20), 10**20) | st.floats(allow_nan=True) | st.text(max_size=5),
     lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
     max_leaves=8,
 )
@@ -94,8 +126,9 @@ def fuzz_file(root: Path, rel: str, ops, fn, *args, **kw) -> None:
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
     root = tmp_path_factory.mktemp("fuzz")
-    write_7scenes(root / "7s", {1: 2, 2: 1}, {"Train": [1], "Test": [2]}, intrinsics=(20.0, 20.0, 8.0, 6.0),
-                  depth=True, hw=(8, 8))
+    write_7scenes(
+        root / "7s", {1: 2, 2: 1}, {"Train": [1], "Test": [2]}, intrinsics=(20.0, 20.0, 8.0, 6.0), depth=True, hw=(8, 8)
+    )
     write_dsac(root / "dsac", counts=(2, 1), hw=(8, 8))
     write_transforms(root / "ns", n=3, hw=(8, 8))
     write_colmap(root / "ct", binary=False, n=4)
@@ -103,21 +136,31 @@ def base(tmp_path_factory):
     write_llff(root / "llff", n=3, hw=(8, 8))
     cam = root / "camb"
     cam.mkdir()
-    (cam / "dataset_train.txt").write_text("Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
-                                           "seq1/frame00001.png 1.0 2.0 3.0 0.7071 0.7071 0.0 0.0\n"
-                                           "seq1/frame00002.png 1.5 2.0 3.0 1.0 0.0 0.0 0.0\n")
-    (cam / "reconstruction.nvm").write_text("NVM_V3\n\n2\nseq1/frame00001.jpg 1600 1 0 0 0 1 2 3 0 0\n"
-                                            "seq1/frame00002.jpg 1610 1 0 0 0 1.5 2 3 0 0\n1\n0 0 9 1 2 3 1 0 0 1 1\n")
+    (cam / "dataset_train.txt").write_text(
+        "Visual Landmark Dataset V1\nImageFile, Camera Position [X Y Z W P Q R]\n\n"
+        "seq1/frame00001.png 1.0 2.0 3.0 0.7071 0.7071 0.0 0.0\n"
+        "seq1/frame00002.png 1.5 2.0 3.0 1.0 0.0 0.0 0.0\n"
+    )
+    (cam / "reconstruction.nvm").write_text(
+        "NVM_V3\n\n2\nseq1/frame00001.jpg 1600 1 0 0 0 1 2 3 0 0\n"
+        "seq1/frame00002.jpg 1610 1 0 0 0 1.5 2 3 0 0\n1\n0 0 9 1 2 3 1 0 0 1 1\n"
+    )
     setup = root / "setup"
     setup.mkdir()
     (setup / "pose_avg_stats.txt").write_text("1 0 0 0.5\n0 1 0 0.2\n0 0 1 0.1\n")
-    (setup / "world_setup.json").write_text(json.dumps({"near": 0, "far": 2, "pose_scale": 0.5, "pose_scale2": 1,
-                                                        "move_all_cam_vec": [0, 0, 0.5]}))
+    (setup / "world_setup.json").write_text(
+        json.dumps({"near": 0, "far": 2, "pose_scale": 0.5, "pose_scale2": 1, "move_all_cam_vec": [0, 0, 0.5]})
+    )
     return root
 
 
-SEVEN = ["TrainSplit.txt", "seq-01/frame-000001.pose.txt", "camera-intrinsics.txt", "seq-01/frame-000000.color.png",
-         "seq-01/frame-000000.depth.png"]
+SEVEN = [
+    "TrainSplit.txt",
+    "seq-01/frame-000001.pose.txt",
+    "camera-intrinsics.txt",
+    "seq-01/frame-000000.color.png",
+    "seq-01/frame-000000.depth.png",
+]
 
 
 @FUZZ
@@ -133,8 +176,12 @@ def test_fuzz_cambridge(base, rel, ops):
 
 
 @FUZZ
-@given(rel=st.sampled_from(["train/poses/seq1_frame00000.txt", "train/calibration/seq2_frame00001.txt",
-                            "test/rgb/seq1_frame00000.png"]), ops=st.lists(op, min_size=1, max_size=3))
+@given(
+    rel=st.sampled_from(
+        ["train/poses/seq1_frame00000.txt", "train/calibration/seq2_frame00001.txt", "test/rgb/seq1_frame00000.png"]
+    ),
+    ops=st.lists(op, min_size=1, max_size=3),
+)
 def test_fuzz_dsac(base, rel, ops):
     fuzz_file(base / "dsac", rel, ops, load_scene, base / "dsac")
 

@@ -32,14 +32,19 @@ def test_redkitchen_raw_reproduces_pose_files():
 
 
 def test_fixture_splits_skip_and_intrinsics(tmp_path):
-    poses = write_7scenes(tmp_path, {1: 5, 2: 4, 3: 3}, {"Train": [1, 3], "Test": [2], "Unlabeled": [3]},
-                          intrinsics=(20.0, 21.0, 8.0, 6.0))
+    poses = write_7scenes(
+        tmp_path,
+        {1: 5, 2: 4, 3: 3},
+        {"Train": [1, 3], "Test": [2], "Unlabeled": [3]},
+        intrinsics=(20.0, 21.0, 8.0, 6.0),
+    )
     s = load_scene(tmp_path, trainskip=2, testskip=3)
     assert detect_format(tmp_path) == "7scenes"
     assert set(s.splits) == {"train", "test", "unlabeled", "all"}
     names = lambda sp: [s.names[i] for i in s.split(sp)]  # noqa: E731
     assert names("train") == [f"seq-01/frame-{k:06d}.color.png" for k in (0, 2, 4)] + [
-        f"seq-03/frame-{k:06d}.color.png" for k in (0, 2)]
+        f"seq-03/frame-{k:06d}.color.png" for k in (0, 2)
+    ]
     assert names("test") == ["seq-02/frame-000000.color.png", "seq-02/frame-000003.color.png"]
     assert names("unlabeled") == ["seq-03/frame-000000.color.png"]
     assert len(s) == 7  # union of the selected frames
@@ -69,8 +74,9 @@ def test_load_frames(tmp_path):
     assert f.hw == (12, 16) and f.names == tuple(s.names[i] for i in s.split("train"))
     # area interpolation: a 2x2 box mean of the full-size image
     full = load_frames(s, "train")
-    torch.testing.assert_close(f.images, full.images.unflatten(2, (12, 2)).unflatten(4, (16, 2)).mean((3, 5)),
-                               atol=1.5 / 255, rtol=0)
+    torch.testing.assert_close(
+        f.images, full.images.unflatten(2, (12, 2)).unflatten(4, (16, 2)).mean((3, 5)), atol=1.5 / 255, rtol=0
+    )
     short = load_frames(s, "test", 6)
     assert short.hw == (6, 8)
 

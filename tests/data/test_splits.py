@@ -13,9 +13,16 @@ from tests.data._fixtures import write_7scenes, write_colmap, write_llff
 
 def _scene(names: tuple[str, ...]) -> Scene:
     n = len(names)
-    return Scene(root=Path("/x"), format="llff", names=names, world_from_cam_raw=np.tile(np.eye(3, 4), (n, 1, 1)),
-                 intrinsics=np.ones((n, 4)), image_hw=np.full((n, 2), 4), splits={},
-                 normalization=Normalization.identity())
+    return Scene(
+        root=Path("/x"),
+        format="llff",
+        names=names,
+        world_from_cam_raw=np.tile(np.eye(3, 4), (n, 1, 1)),
+        intrinsics=np.ones((n, 4)),
+        image_hw=np.full((n, 2), 4),
+        splits={},
+        normalization=Normalization.identity(),
+    )
 
 
 def test_llff_rule_on_a_capture_without_split_files(tmp_path):

@@ -226,6 +226,7 @@ def test_unlabeled_walk_along_the_test_walk(seed: int):
     along, route = nearest_to_test("test"), nearest_to_test("route")
     assert np.median(along) < np.median(route)  # nearer the test walk ...
     assert along.min() > 1e-3  # ... at other poses
+
     # with no offsets of its own, the follower stays on the leader's displaced path (a dense copy of the test walk)
     def rng(number: int) -> np.random.Generator:  # the writer's draws of the route (1) and the test walk (2)
         return np.random.default_rng([seed, number, 1])
@@ -237,8 +238,9 @@ def test_unlabeled_walk_along_the_test_walk(seed: int):
     assert gap.min(1).max() < 2e-3
     cos = (np.einsum("nij,nij->n", on_path[:, :3, :3], dense[j, :3, :3]) - 1) / 2
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
-    assert np.array_equal(sequence_poses(100, 3, UNLABELED_WALKS["route"], seed),
-                          sequence_poses(100, 3, UNLABELED_VISIT, seed))
+    assert np.array_equal(
+        sequence_poses(100, 3, UNLABELED_WALKS["route"], seed), sequence_poses(100, 3, UNLABELED_VISIT, seed)
+    )
 
 
 def test_recorded_test_to_train_distance(scene: Path):
@@ -282,8 +284,16 @@ def test_transient_fraction(scene: Path):
 
 
 def test_unlabeled_transient_fraction(tmp_path: Path):
-    out = make_scene(tmp_path / "s", height=12, width=16, n_train=20, n_test=20, n_unlabeled=10,
-                     unlabeled_transients=1.0, device="cpu")
+    out = make_scene(
+        tmp_path / "s",
+        height=12,
+        width=16,
+        n_train=20,
+        n_test=20,
+        n_unlabeled=10,
+        unlabeled_transients=1.0,
+        device="cpu",
+    )
     seqs = _meta(out)["sequences"]
     assert all(f["transient"] for f in seqs["unlabeled"]["frames"])
     assert [sum(f["transient"] for f in seqs[s]["frames"]) for s in ("train", "test")] == [3, 3]
@@ -331,12 +341,38 @@ def test_loader_reads_the_scene(scene: Path):
 def test_cli_make_scene(tmp_path: Path, capsys):
     from dfnet.cli.main import main
 
-    code = main(["make-scene", str(tmp_path / "cli"), "--height", "12", "--width", "16", "--n-train", "3",
-                 "--n-test", "2", "--n-unlabeled", "1", "--seed", "5", "--device", "cpu"])
+    code = main(
+        [
+            "make-scene",
+            str(tmp_path / "cli"),
+            "--height",
+            "12",
+            "--width",
+            "16",
+            "--n-train",
+            "3",
+            "--n-test",
+            "2",
+            "--n-unlabeled",
+            "1",
+            "--seed",
+            "5",
+            "--device",
+            "cpu",
+        ]
+    )
     assert code == 0
     meta = _meta(tmp_path / "cli")
-    assert meta["settings"] == {"height": 12, "width": 16, "n_train": 3, "n_test": 2, "n_unlabeled": 1, "seed": 5,
-                                "transient_fraction": 0.15, "unlabeled_walk": "route",
-                                "unlabeled_transient_fraction": 0.15}
+    assert meta["settings"] == {
+        "height": 12,
+        "width": 16,
+        "n_train": 3,
+        "n_test": 2,
+        "n_unlabeled": 1,
+        "seed": 5,
+        "transient_fraction": 0.15,
+        "unlabeled_walk": "route",
+        "unlabeled_transient_fraction": 0.15,
+    }
     assert main(["make-scene", str(tmp_path / "cli"), "--height", "12", "--width", "16"]) == 2
     assert "exists" in capsys.readouterr().err

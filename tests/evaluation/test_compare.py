@@ -38,8 +38,12 @@ def test_eval_poses_12col_agrees_with_numpy(tmp_path, capsys):
     got = json.loads(capsys.readouterr().out)
     t, r = independent_errors(pred, gt)
     assert got["n"] == 40
-    for key, want in [("median_t_m", np.median(t)), ("median_r_deg", np.median(r)),
-                      ("mean_t_m", t.mean()), ("mean_r_deg", r.mean())]:
+    for key, want in [
+        ("median_t_m", np.median(t)),
+        ("median_r_deg", np.median(r)),
+        ("mean_t_m", t.mean()),
+        ("mean_r_deg", r.mean()),
+    ]:
         assert abs(got[key] - want) < 1e-6, key
     assert got["acc"]["10cm_10deg"] == pytest.approx(np.mean((t <= 0.1) & (r <= 10)))
     assert set(got) == {"median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "n"}
@@ -113,8 +117,20 @@ def test_dataset_folder_as_ground_truth(tmp_path, capsys):
     pred = noisy(gt, seed=8)
     names = [scene.names[i] for i in idx]
     write_poses(tmp_path / "pred.txt", pred[::-1], "ace", [n.replace("/", "-") for n in names][::-1])
-    args = ["eval-poses", "--pred", str(tmp_path / "pred.txt"), "--format", "ace", "--gt", str(data),
-            "--gt-format", "scene", "--json", "--errors-out", str(tmp_path / "err.txt")]
+    args = [
+        "eval-poses",
+        "--pred",
+        str(tmp_path / "pred.txt"),
+        "--format",
+        "ace",
+        "--gt",
+        str(data),
+        "--gt-format",
+        "scene",
+        "--json",
+        "--errors-out",
+        str(tmp_path / "err.txt"),
+    ]
     assert main(args) == 0
     got = json.loads(capsys.readouterr().out)
     t, r = independent_errors(pred, gt)
@@ -138,16 +154,39 @@ def test_eval_poses_and_eval_agree_on_a_cambridge_scene(layout, tmp_path, capsys
     data = tmp_path / layout
     (write_cambridge if layout == "cambridge" else write_dsac)(data, counts=(6, 4))
     assert load_scene(data).format == layout and load_scene(data).outdoor
-    cfg = DfnetConfig().override(width_mult=0.0625, adapt_channels=4, feature_channels=4, weights="random",
-                                 input_hw=(32, 48), triplet="none", rvs=False, render_pairs=False, epochs=1,
-                                 batch_size=2, val_fraction=0.2)
+    cfg = DfnetConfig().override(
+        width_mult=0.0625,
+        adapt_channels=4,
+        feature_channels=4,
+        weights="random",
+        input_hw=(32, 48),
+        triplet="none",
+        rvs=False,
+        render_pairs=False,
+        epochs=1,
+        batch_size=2,
+        val_fraction=0.2,
+    )
     run = train_dfnet(data, None, tmp_path / "run", cfg, progress=False)
     capsys.readouterr()
     assert main(["eval", str(run), "--json"]) == 0
     out = capsys.readouterr().out
-    by_eval = json.loads(out[out.index("{"):])
-    assert main(["eval-poses", "--pred", str(run / "predictions-test.txt"), "--gt", str(data), "--gt-format",
-                 "scene", "--json"]) == 0
+    by_eval = json.loads(out[out.index("{") :])
+    assert (
+        main(
+            [
+                "eval-poses",
+                "--pred",
+                str(run / "predictions-test.txt"),
+                "--gt",
+                str(data),
+                "--gt-format",
+                "scene",
+                "--json",
+            ]
+        )
+        == 0
+    )
     by_eval_poses = json.loads(capsys.readouterr().out)
     assert {"0.25m_2deg", "0.5m_5deg", "5m_10deg"} <= set(by_eval["acc"])
     assert by_eval_poses["acc"] == pytest.approx(by_eval["acc"]) and by_eval_poses["n"] == by_eval["n"] == 4

@@ -25,8 +25,25 @@ def test_export_poses_writes_predictions_and_ground_truth(tmp_path, monkeypatch,
 
     monkeypatch.setattr(run_eval, "predict_split", fake_predict)
     p, g = tmp_path / "pred.txt", tmp_path / "gt.txt"
-    assert main(["export-poses", str(tmp_path / "run"), "--out", str(p), "--format", fmt, "--gt-out", str(g),
-                 "--split", "val", "--refine", "3"]) == 0
+    assert (
+        main(
+            [
+                "export-poses",
+                str(tmp_path / "run"),
+                "--out",
+                str(p),
+                "--format",
+                fmt,
+                "--gt-out",
+                str(g),
+                "--split",
+                "val",
+                "--refine",
+                "3",
+            ]
+        )
+        == 0
+    )
     assert calls == [(tmp_path / "run", "val", 3)]
     assert capsys.readouterr().out.split() == [str(p), str(g)]
     got = evaluate_pose_files(p, g, fmt)

@@ -37,8 +37,10 @@ def test_trajectories_and_cdfs(tmp_path):
     rng = np.random.default_rng(0)
     preds = {"A": gt + rng.normal(scale=0.05, size=gt.shape), "B": gt + rng.normal(scale=0.01, size=gt.shape)}
     assert_png(plot_trajectories(tmp_path / "t.png", gt, preds, figsize=(8, 6), dpi=50), (400, 300))
-    errs = {"A": (rng.uniform(0, 0.5, 30), rng.uniform(0, 9, 30)),
-            "B": (rng.uniform(0, 0.1, 30), rng.uniform(0, 3, 30))}
+    errs = {
+        "A": (rng.uniform(0, 0.5, 30), rng.uniform(0, 9, 30)),
+        "B": (rng.uniform(0, 0.1, 30), rng.uniform(0, 3, 30)),
+    }
     assert_png(plot_error_cdfs(tmp_path / "c.png", errs, figsize=(6, 3), dpi=100), (600, 300))
 
 
@@ -75,5 +77,7 @@ def test_image_figures(tmp_path):
     feats = {"real": [np.random.default_rng(2).normal(size=(128, 15, 20))], "render": [np.ones((128, 15, 20))]}
     p = plot_feature_maps(tmp_path / "f.png", {"real": img, "render": img}, feats, figsize=(6, 4), dpi=50)
     assert_png(p, (300, 200))
-    assert_png(plot_rvs_samples(tmp_path / "v.png", [img] * 5, [f"{i}" for i in range(5)], ncols=3,
-                                figsize=(6, 4), dpi=50), (300, 200))
+    assert_png(
+        plot_rvs_samples(tmp_path / "v.png", [img] * 5, [f"{i}" for i in range(5)], ncols=3, figsize=(6, 4), dpi=50),
+        (300, 200),
+    )

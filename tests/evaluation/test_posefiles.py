@@ -59,8 +59,15 @@ def test_ace_is_world_to_camera_with_scalar_first_quaternion(tmp_path):
     r = np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])
     c = np.array([1.0, 2.0, 3.0])
     pose = np.concatenate([r, c[:, None]], axis=1)[None]
-    path = write_poses(tmp_path / "ace.txt", pose, "ace", ["seq-01-frame-000000.color.png"],
-                       rot_err_deg=[1.5], tr_err_m=[0.02], inliers=[321])
+    path = write_poses(
+        tmp_path / "ace.txt",
+        pose,
+        "ace",
+        ["seq-01-frame-000000.color.png"],
+        rot_err_deg=[1.5],
+        tr_err_m=[0.02],
+        inliers=[321],
+    )
     tok = path.read_text().split()
     q = np.array([float(x) for x in tok[1:5]])
     t = np.array([float(x) for x in tok[5:8]])

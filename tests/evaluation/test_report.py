@@ -24,12 +24,22 @@ def _record(path, stage, options, label=None):
     data = Path("/nonexistent")
     if stage == "nerf":
         return NerfRun(path=path, config=NerfTrainConfig(**options).to_dict(), data=data, hw=(6, 8), label=label)
-    dfnet = DfnetRun(path=path, config=DfnetConfig(**options if stage == "dfnet" else {}).to_dict(), data=data,
-                     label=label)
+    dfnet = DfnetRun(
+        path=path, config=DfnetConfig(**options if stage == "dfnet" else {}).to_dict(), data=data, label=label
+    )
     if stage == "dfnet":
         return dfnet
-    return FinetuneRun(path=path, config=FinetuneConfig(render_scale=0.25, **options).to_dict(), data=data,
-                       nerf=data / "nerf", dfnet_run=path, source=dfnet, protocol="clean", input_hw=(6, 8), label=label)
+    return FinetuneRun(
+        path=path,
+        config=FinetuneConfig(render_scale=0.25, **options).to_dict(),
+        data=data,
+        nerf=data / "nerf",
+        dfnet_run=path,
+        source=dfnet,
+        protocol="clean",
+        input_hw=(6, 8),
+        label=label,
+    )
 
 
 def fake_run(root, name, stage, noise, config=None, seed=0):
@@ -48,8 +58,7 @@ def fake_run(root, name, stage, noise, config=None, seed=0):
 
 
 def test_labels_from_config(tmp_path):
-    assert run_label(_record(tmp_path, "dfnet", {"render_pairs": False, "rvs": False})) == \
-        "PoseNet-style baseline"
+    assert run_label(_record(tmp_path, "dfnet", {"render_pairs": False, "rvs": False})) == "PoseNet-style baseline"
     assert run_label(_record(tmp_path, "finetune", {})) == "DFNet_dm"
     assert run_label(_record(tmp_path, "dfnet", {}, label="mine")) == "mine"
 

@@ -19,9 +19,19 @@ def make_runs(tmp_path):
     norm = load_scene(data).normalization
     nerf = tmp_path / "nerf"
     nerf.mkdir()
-    spec = {"field": "grid", "appearance": "histogram", "aabb": [[-2, -2, -2], [2, 2, 2]],
-            "grid": {"resolutions": [8], "channels": 4, "hidden": 8, "proposal_resolution": 8,
-                     "n_proposal": 8, "n_samples": 8}}
+    spec = {
+        "field": "grid",
+        "appearance": "histogram",
+        "aabb": [[-2, -2, -2], [2, 2, 2]],
+        "grid": {
+            "resolutions": [8],
+            "channels": 4,
+            "hidden": 8,
+            "proposal_resolution": 8,
+            "n_proposal": 8,
+            "n_samples": 8,
+        },
+    }
     torch.manual_seed(0)
     save_checkpoint(nerf / "model.pt", {"field_spec": spec, "model": build_field(spec).state_dict()})
     norm.save(nerf / "normalization.json")
@@ -38,8 +48,9 @@ def make_runs(tmp_path):
 
 def test_render_figures_from_run_folders(tmp_path):
     nerf, dfnet = make_runs(tmp_path)
-    assert load_nerf(nerf).render(torch.eye(3, 4)[None], torch.tensor([[40.0, 40, 24, 16]]), HW,
-                                  torch.full((1, 10), 0.1)).shape == (1, 3, *HW)
+    assert load_nerf(nerf).render(
+        torch.eye(3, 4)[None], torch.tensor([[40.0, 40, 24, 16]]), HW, torch.full((1, 10), 0.1)
+    ).shape == (1, 3, *HW)
     cfg = RenderFigureConfig(strip_frames=1, curve_points=3, curve_frames=1, rvs_samples=2)
     md = write_report([dfnet], tmp_path / "rep", render_config=cfg)  # the NeRF-H is found through the DFNet run
     text = md.read_text()

@@ -23,8 +23,9 @@ COPIED = {0: 1, 1: 4, 2: 2}
 @pytest.fixture
 def scene(tmp_path):
     root = tmp_path / "scene"
-    poses = write_7scenes(root, {1: 6, 2: 3}, {"Train": [1], "Test": [2]}, hw=(32, 32),
-                          intrinsics=(30.0, 30.0, 16.0, 16.0))
+    poses = write_7scenes(
+        root, {1: 6, 2: 3}, {"Train": [1], "Test": [2]}, hw=(32, 32), intrinsics=(30.0, 30.0, 16.0, 16.0)
+    )
     rng = np.random.default_rng(0)
     for f in range(6):  # distinct 4x4 colour blocks (the fixture's noise images all look alike to a random VGG16)
         blocks = rng.integers(0, 256, (4, 4, 3), dtype=np.uint8)
@@ -37,8 +38,12 @@ def scene(tmp_path):
 def test_retrieval_run_predicts_the_copied_training_pose_and_reads_like_a_run(tmp_path, scene, capsys):
     root, poses = scene
     run = tmp_path / "retrieval"
-    assert main(["retrieval", str(root), "--out", str(run), "--weights", "random", "--size", "32", "32",
-                 "--device", "cpu"]) == 0
+    assert (
+        main(
+            ["retrieval", str(root), "--out", str(run), "--weights", "random", "--size", "32", "32", "--device", "cpu"]
+        )
+        == 0
+    )
     assert "median" in capsys.readouterr().out
     info = load_run(run)
     assert info.stage == "retrieval" and info.input_hw == (32, 32) and "retrieval" in info.method
@@ -48,8 +53,9 @@ def test_retrieval_run_predicts_the_copied_training_pose_and_reads_like_a_run(tm
     # dfnet eval and export-poses take the run folder like a DFNet run's
     assert main(["eval", str(run), "--json", "--device", "cpu"]) == 0
     r = json.loads(capsys.readouterr().out)
-    assert r["n"] == 3 and r["median_t_m"] == pytest.approx(float(np.median(
-        np.linalg.norm(want[:, :, 3] - poses[6:, :, 3], axis=1))), abs=1e-6)
+    assert r["n"] == 3 and r["median_t_m"] == pytest.approx(
+        float(np.median(np.linalg.norm(want[:, :, 3] - poses[6:, :, 3], axis=1))), abs=1e-6
+    )
     assert main(["export-poses", str(run), "--out", str(tmp_path / "p.txt")]) == 0
     assert len(read_poses(tmp_path / "p.txt", "12col").names) == 3
 

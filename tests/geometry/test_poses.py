@@ -81,8 +81,9 @@ def test_opencv_opengl_involution_flips_y_and_z():
 
 def test_pose_errors_hand_computed():
     gt = torch.eye(3, 4, dtype=torch.float64).unsqueeze(0)
-    rz = matrix_from_quaternion(torch.tensor([math.cos(math.radians(5)), 0, 0, math.sin(math.radians(5))],
-                                             dtype=torch.float64))
+    rz = matrix_from_quaternion(
+        torch.tensor([math.cos(math.radians(5)), 0, 0, math.sin(math.radians(5))], dtype=torch.float64)
+    )
     pred = torch.cat([rz, torch.tensor([[0.3], [0.4], [0.0]], dtype=torch.float64)], -1).unsqueeze(0)
     t_err, r_err = pose_errors(pred, gt)
     assert abs(t_err.item() - 0.5) < 1e-12
@@ -94,8 +95,9 @@ def test_pose_errors_hand_computed():
 
 def test_se3_exp_matches_so3_and_small_angle():
     w = torch.tensor([[0.0, 0.0, math.pi / 2]], dtype=torch.float64)
-    assert torch.allclose(so3_exp(w)[0], torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]], dtype=torch.float64),
-                          atol=1e-12)
+    assert torch.allclose(
+        so3_exp(w)[0], torch.tensor([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]], dtype=torch.float64), atol=1e-12
+    )
     xi = torch.zeros(1, 6, dtype=torch.float64)
     xi[0, 3:] = torch.tensor([1.0, 2.0, 3.0])
     assert torch.allclose(se3_exp(xi)[0, :, 3], torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64))

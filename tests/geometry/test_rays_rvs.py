@@ -32,8 +32,9 @@ def test_rays_gradcheck_in_pose():
 def test_rotation_about_world_axes_order():
     ax = torch.tensor([90.0, 0.0, 0.0], dtype=torch.float64)
     rx = rotation_about_world_axes(ax)
-    assert torch.allclose(rx @ torch.tensor([0.0, 1, 0], dtype=torch.float64),
-                          torch.tensor([0.0, 0, 1], dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(
+        rx @ torch.tensor([0.0, 1, 0], dtype=torch.float64), torch.tensor([0.0, 0, 1], dtype=torch.float64), atol=1e-12
+    )
     both = rotation_about_world_axes(torch.tensor([90.0, 0.0, 90.0], dtype=torch.float64))
     rz = rotation_about_world_axes(torch.tensor([0.0, 0.0, 90.0], dtype=torch.float64))
     assert torch.allclose(both, rz @ rx, atol=1e-12)
@@ -50,6 +51,5 @@ def test_perturb_poses_bounds():
     assert out[:, :, 3].min() >= -0.05 - 1e-12 and out[:, :, 3].max() <= 1.05 + 1e-12
     ang = rotation_angle_deg(poses[:, :, :3], out[:, :, :3])
     assert ang.max() <= 30 + 1e-9  # three 10-degree rotations compose to at most 30 and ang.max() > 5
-    again = perturb_poses(poses, trans_max=0.2, rot_max_deg=10, d_max=0.05,
-                          generator=torch.Generator().manual_seed(0))
+    again = perturb_poses(poses, trans_max=0.2, rot_max_deg=10, d_max=0.05, generator=torch.Generator().manual_seed(0))
     assert again.shape == out.shape

@@ -21,9 +21,13 @@ ARCH = DFNetArch("vgg16", width_mult=0.125, adapt_channels=8, feature_channels=1
 
 def _flax_tree(model: DFNet) -> dict:
     feats = model.backbone.features
-    convs = {f"Conv_{i}": {"kernel": feats[k].weight.detach().permute(2, 3, 1, 0).numpy().copy(),
-                           "bias": feats[k].bias.detach().numpy().copy()}
-             for i, k in enumerate(VGG16_CONVS)}
+    convs = {
+        f"Conv_{i}": {
+            "kernel": feats[k].weight.detach().permute(2, 3, 1, 0).numpy().copy(),
+            "bias": feats[k].bias.detach().numpy().copy(),
+        }
+        for i, k in enumerate(VGG16_CONVS)
+    }
     return {"VGG16_0": convs, "NetLinLayer_0": {"Conv_0": {"kernel": np.zeros((1, 1, 8, 1), np.float32)}}}
 
 
@@ -44,12 +48,13 @@ def test_flax_kernel_becomes_the_same_cross_correlation():
     want = np.zeros((1, 6, 7, 5), np.float32)
     for i in range(3):
         for j in range(3):
-            want += np.einsum("nhwc,co->nhwo", pad[:, i:i + 6, j:j + 7], kernel[i, j])
+            want += np.einsum("nhwc,co->nhwo", pad[:, i : i + 6, j : j + 7], kernel[i, j])
     want += bias
     tree = {"VGG16_0": {f"Conv_{i}": {"kernel": kernel, "bias": bias} for i in range(13)}}
     state = torchvision_features(tree)
-    got = F.conv2d(torch.from_numpy(x).permute(0, 3, 1, 2), state["features.0.weight"], state["features.0.bias"],
-                   padding=1).permute(0, 2, 3, 1)
+    got = F.conv2d(
+        torch.from_numpy(x).permute(0, 3, 1, 2), state["features.0.weight"], state["features.0.bias"], padding=1
+    ).permute(0, 2, 3, 1)
     assert torch.allclose(got, torch.from_numpy(want), atol=1e-5)
 
 

@@ -65,9 +65,18 @@ def test_frame_fallback_is_mean_code_and_exposure_transform():
 def test_nerfw_loss_terms_by_hand():
     rgb = torch.tensor([[0.5, 0.5, 0.5]])
     target = torch.tensor([[0.0, 0.5, 0.5]])
-    out = RenderOutput(rgb=rgb, rgb_static=rgb, depth=torch.zeros(1), opacity=torch.ones(1),
-                       weights=torch.ones(1, 2), z=torch.zeros(1, 2), deltas=torch.ones(1, 2),
-                       beta=torch.tensor([0.5]), sigma_t=torch.tensor([[1.0, 3.0]]), coarse_rgb=target)
+    out = RenderOutput(
+        rgb=rgb,
+        rgb_static=rgb,
+        depth=torch.zeros(1),
+        opacity=torch.ones(1),
+        weights=torch.ones(1, 2),
+        z=torch.zeros(1, 2),
+        deltas=torch.ones(1, 2),
+        beta=torch.tensor([0.5]),
+        sigma_t=torch.tensor([[1.0, 3.0]]),
+        coarse_rgb=target,
+    )
     loss, terms = nerfw_loss(out, target)
     assert torch.isclose(terms["fine"], torch.tensor(0.25 / 3 / (2 * 0.25)))
     assert torch.isclose(terms["beta"], torch.tensor(3 + torch.log(torch.tensor(0.5)).item()))
@@ -104,8 +113,10 @@ def test_render_shape_and_finite_difference_pose_gradient():
     for i in range(3):
         dp = torch.zeros_like(pose.detach())
         dp[0, i, 3] = eps
-        fd = ((r.render(pose.detach() + dp, k, (3, 4), hist) * weights).sum()
-              - (r.render(pose.detach() - dp, k, (3, 4), hist) * weights).sum()) / (2 * eps)
+        fd = (
+            (r.render(pose.detach() + dp, k, (3, 4), hist) * weights).sum()
+            - (r.render(pose.detach() - dp, k, (3, 4), hist) * weights).sum()
+        ) / (2 * eps)
         assert abs(fd.item() - grad[i].item()) < 1e-5 * max(1.0, abs(fd.item())), (i, fd.item(), grad[i].item())
     assert grad.abs().max() > 0
 

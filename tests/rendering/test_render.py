@@ -53,8 +53,15 @@ def test_empty_field_renders_nothing_and_last_delta_makes_far_wall_opaque():
     # only the last sample (z = 5) has density; its spacing is the official 100 -> alpha = 1 - e^-100
     assert torch.allclose(out.opacity, torch.ones(4, dtype=torch.float64), atol=1e-12)
     assert torch.allclose(out.depth, torch.full((4,), 5.0, dtype=torch.float64))
-    empty = render_rays(o, d, 0.0, 5.0, lambda p, v, c: FieldOutput(sigma=torch.zeros(p.shape[:-1], dtype=p.dtype),
-                                                                    rgb=torch.ones(*p.shape[:-1], 3, dtype=p.dtype)))
+    empty = render_rays(
+        o,
+        d,
+        0.0,
+        5.0,
+        lambda p, v, c: FieldOutput(
+            sigma=torch.zeros(p.shape[:-1], dtype=p.dtype), rgb=torch.ones(*p.shape[:-1], 3, dtype=p.dtype)
+        ),
+    )
     assert empty.opacity.abs().max() == 0 and empty.rgb.abs().max() == 0
 
 
@@ -65,8 +72,9 @@ def test_nerfw_transient_only_beta_composited_then_beta_min():
     sigma_t = torch.tensor([[math.log(2.0), 0.0]], dtype=torch.float64)  # alpha_t = 0.5 at the first sample
     rgb_t = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]], dtype=torch.float64)
     beta = torch.tensor([[2.0, 7.0]], dtype=torch.float64)
-    out = composite_nerfw(zero, torch.zeros(1, 2, 3, dtype=torch.float64), sigma_t, rgb_t, beta, z, deltas,
-                          beta_min=0.1)
+    out = composite_nerfw(
+        zero, torch.zeros(1, 2, 3, dtype=torch.float64), sigma_t, rgb_t, beta, z, deltas, beta_min=0.1
+    )
     assert torch.allclose(out.rgb, torch.tensor([[0.5, 0.0, 0.0]], dtype=torch.float64))
     assert torch.allclose(out.beta, torch.tensor([0.5 * 2.0 + 0.1], dtype=torch.float64))
     assert out.rgb_static.abs().max() == 0
@@ -76,8 +84,8 @@ def test_nerfw_static_and_transient_share_transmittance():
     z = torch.tensor([[1.0, 2.0]], dtype=torch.float64)
     deltas = torch.tensor([[1.0, 1.0]], dtype=torch.float64)
     ln2 = math.log(2.0)
-    sigma_s = torch.tensor([[ln2, 0.0]], dtype=torch.float64)      # static opacity 0.5 in front
-    sigma_t = torch.tensor([[0.0, 1e9]], dtype=torch.float64)      # opaque transient behind
+    sigma_s = torch.tensor([[ln2, 0.0]], dtype=torch.float64)  # static opacity 0.5 in front
+    sigma_t = torch.tensor([[0.0, 1e9]], dtype=torch.float64)  # opaque transient behind
     rgb_s = torch.tensor([[[0.0, 1.0, 0.0]] * 2], dtype=torch.float64)
     rgb_t = torch.tensor([[[1.0, 0.0, 0.0]] * 2], dtype=torch.float64)
     out = composite_nerfw(sigma_s, rgb_s, sigma_t, rgb_t, torch.ones(1, 2, dtype=torch.float64), z, deltas)

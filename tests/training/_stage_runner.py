@@ -23,17 +23,30 @@ def nerf_config(overrides: dict):
     from dfnet.training.nerf_config import PRESETS
 
     cfg = preset(PRESETS, "synthetic", size_hw=(6, 8), rays_per_step=64, lr=1e-2, lr_final=1e-3, minutes=None)
-    cfg = dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, resolutions=(8, 16), proposal_resolution=8,
-                                                            n_proposal=12, n_samples=6))
+    cfg = dataclasses.replace(
+        cfg, grid=dataclasses.replace(cfg.grid, resolutions=(8, 16), proposal_resolution=8, n_proposal=12, n_samples=6)
+    )
     return dataclasses.replace(cfg, **overrides)
 
 
 def dfnet_config(overrides: dict):
     from dfnet.training.dfnet import DfnetConfig
 
-    cfg = DfnetConfig().override(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random",
-                                 input_hw=(32, 48), render_hw=(16, 24), triplet_distance="paper", lr=1e-3,
-                                 rvs_every=1, epochs=2, batch_size=2, val_fraction=0.2, render_batch=16)
+    cfg = DfnetConfig().override(
+        width_mult=0.125,
+        adapt_channels=8,
+        feature_channels=8,
+        weights="random",
+        input_hw=(32, 48),
+        render_hw=(16, 24),
+        triplet_distance="paper",
+        lr=1e-3,
+        rvs_every=1,
+        epochs=2,
+        batch_size=2,
+        val_fraction=0.2,
+        render_batch=16,
+    )
     return dataclasses.replace(cfg, **overrides)
 
 
@@ -53,19 +66,39 @@ def run(spec: dict) -> None:
     if spec["stage"] == "nerf":
         from dfnet.training.nerf import train_nerf
 
-        train_nerf(spec["scene"], spec["out"], nerf_config(spec.get("config", {})), resume=spec.get("resume", False),
-                   device="cpu", progress=False)
+        train_nerf(
+            spec["scene"],
+            spec["out"],
+            nerf_config(spec.get("config", {})),
+            resume=spec.get("resume", False),
+            device="cpu",
+            progress=False,
+        )
     elif spec["stage"] == "dfnet":
         from dfnet.training.dfnet import train_dfnet
 
-        train_dfnet(spec["scene"], spec["nerf"], spec["out"], dfnet_config(spec.get("config", {})),
-                    resume=spec.get("resume", False), device="cpu", progress=False)
+        train_dfnet(
+            spec["scene"],
+            spec["nerf"],
+            spec["out"],
+            dfnet_config(spec.get("config", {})),
+            resume=spec.get("resume", False),
+            device="cpu",
+            progress=False,
+        )
     elif spec["stage"] == "finetune":
         from dfnet.training.finetune import finetune
         from dfnet.training.finetune_config import FinetuneConfig
 
-        finetune(spec["dfnet"], spec["nerf"], spec["scene"], spec["out"], FinetuneConfig(**spec.get("config", {})),
-                 resume=spec.get("resume", False), device="cpu")
+        finetune(
+            spec["dfnet"],
+            spec["nerf"],
+            spec["scene"],
+            spec["out"],
+            FinetuneConfig(**spec.get("config", {})),
+            resume=spec.get("resume", False),
+            device="cpu",
+        )
     else:
         raise SystemExit(f"unknown stage {spec['stage']!r}")
 

@@ -19,9 +19,14 @@ K = (40.0, 40.0, 24.0, 16.0)
 def texture(xy: Tensor) -> Tensor:
     """RGB in [0, 1] on the plane z = 0. (..., 2) -> (..., 3)."""
     x, y = xy[..., 0], xy[..., 1]
-    return torch.stack([0.5 + 0.4 * torch.sin(3.1 * x + 0.3) * torch.cos(2.7 * y),
-                        0.5 + 0.4 * torch.cos(2.3 * x - 3.2 * y),
-                        0.5 + 0.4 * torch.sin(1.9 * x + 2.9 * y + 1.0)], dim=-1)
+    return torch.stack(
+        [
+            0.5 + 0.4 * torch.sin(3.1 * x + 0.3) * torch.cos(2.7 * y),
+            0.5 + 0.4 * torch.cos(2.3 * x - 3.2 * y),
+            0.5 + 0.4 * torch.sin(1.9 * x + 2.9 * y + 1.0),
+        ],
+        dim=-1,
+    )
 
 
 class FloorRenderer:

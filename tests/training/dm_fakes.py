@@ -73,4 +73,3 @@ class ConvFeatures(nn.Module):
 def look_down(x: float, y: float, z: float, dtype=torch.float64) -> Tensor:
     """Camera at (x, y, z) looking straight down at the plane (OpenGL axes: camera -z is world -z). (3, 4)."""
     return torch.tensor([[1.0, 0, 0, x], [0, 1, 0, y], [0, 0, 1, z]], dtype=dtype)
-

@@ -31,8 +31,11 @@ def run_stages(*runs: tuple[list[dict], int], tmp: Path) -> None:
     for i, (specs, nproc) in enumerate(runs):
         path = tmp / f"chain-{i}.json"
         path.write_text(json.dumps(specs))
-        cmd = [sys.executable, str(RUNNER), str(path)] if nproc == 1 else [
-            str(TORCHRUN), "--standalone", f"--nproc_per_node={nproc}", str(RUNNER), str(path)]
+        cmd = (
+            [sys.executable, str(RUNNER), str(path)]
+            if nproc == 1
+            else [str(TORCHRUN), "--standalone", f"--nproc_per_node={nproc}", str(RUNNER), str(path)]
+        )
         procs.append(subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
     for p in procs:
         _, err = p.communicate(timeout=300)
@@ -50,19 +53,35 @@ def _chain(scene: Path, root: Path, two: bool) -> list[dict]:
     nerf, dfnet = root / "nerf", root / "dfnet"
     return [
         # NeRF-H: 4 steps; the 2-process run sets jitter_shards from its world size (1 -> 2)
-        {"stage": "nerf", "scene": str(scene), "out": str(nerf),
-         "config": {"steps": 4, "jitter_shards": 1 if two else 2, "checkpoint_seconds": 1e9}},
+        {
+            "stage": "nerf",
+            "scene": str(scene),
+            "out": str(nerf),
+            "config": {"steps": 4, "jitter_shards": 1 if two else 2, "checkpoint_seconds": 1e9},
+        },
         # DFNet: Adam turns the noise-level gradients of parameters whose true gradient is zero (the conv biases
         # before BatchNorm, the BatchNorm biases under the triplet distance) into +-lr steps, so the weights are
         # compared under SGD, whose update is linear in the gradient. Batch 4: at batch 2 the roll is a swap and
         # two mining scores tie exactly, so float noise would pick the triplet.
-        {"stage": "dfnet", "scene": str(scene), "nerf": str(nerf), "out": str(dfnet), "sgd": True,
-         "config": {"checkpoint_every_s": 1e9, "lr": 0.05, "batch_size": 4, "val_fraction": 0.25, "epochs": 3}},
+        {
+            "stage": "dfnet",
+            "scene": str(scene),
+            "nerf": str(nerf),
+            "out": str(dfnet),
+            "sgd": True,
+            "config": {"checkpoint_every_s": 1e9, "lr": 0.05, "batch_size": 4, "val_fraction": 0.25, "epochs": 3},
+        },
         # DFNet_dm: 4 unlabeled frames, 1 held out, 3 trained at batch 2, so each epoch ends with a 1-image
         # batch that one rank computes alone (per-rank loss sums over the global count, summed over ranks)
-        {"stage": "finetune", "scene": f"{scene}:unlabeled", "nerf": str(nerf), "dfnet": str(dfnet),
-         "out": str(root / "dm"), "sgd": True,
-         "config": {"batch_size": 2, "epochs": 2, "lr": 1e-2, "checkpoint_seconds": 1e9}},
+        {
+            "stage": "finetune",
+            "scene": f"{scene}:unlabeled",
+            "nerf": str(nerf),
+            "dfnet": str(dfnet),
+            "out": str(root / "dm"),
+            "sgd": True,
+            "config": {"batch_size": 2, "epochs": 2, "lr": 1e-2, "checkpoint_seconds": 1e9},
+        },
     ]
 
 

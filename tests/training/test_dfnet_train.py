@@ -15,9 +15,20 @@ from dfnet.models.dfnet import load_dfnet
 from dfnet.training.dfnet import DfnetConfig, train_dfnet
 from tests.training.dfnet_fakes import HW, FloorRenderer, make_floor_scene
 
-TINY = DfnetConfig().override(width_mult=0.125, adapt_channels=8, feature_channels=8, weights="random", input_hw=HW,
-                              render_hw=(16, 24), triplet_distance="paper", lr=1e-3, rvs_every=2, epochs=2,
-                              val_fraction=0.15, render_batch=16)
+TINY = DfnetConfig().override(
+    width_mult=0.125,
+    adapt_channels=8,
+    feature_channels=8,
+    weights="random",
+    input_hw=HW,
+    render_hw=(16, 24),
+    triplet_distance="paper",
+    lr=1e-3,
+    rvs_every=2,
+    epochs=2,
+    val_fraction=0.15,
+    render_batch=16,
+)
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -34,8 +45,15 @@ def _states_equal(a, b):
 def test_train_writes_run_and_eval(scene, tmp_path):
     r = FloorRenderer()
     run = train_dfnet(scene, None, tmp_path / "run", TINY, renderer=r, progress=False)
-    for f in ("config.json", "normalization.json", "checkpoint.pt", "model.pt", "metrics.json", "pairs.pt",
-              "split.json"):
+    for f in (
+        "config.json",
+        "normalization.json",
+        "checkpoint.pt",
+        "model.pt",
+        "metrics.json",
+        "pairs.pt",
+        "split.json",
+    ):
         assert (run / f).is_file(), f
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["epochs"] == 2 and metrics["stop_reason"] == "epochs"
@@ -49,8 +67,7 @@ def test_train_writes_run_and_eval(scene, tmp_path):
     model = load_dfnet(run, "cpu")
     assert model.arch.width_mult == 0.125
     res = evaluate_run(run, "test")
-    assert res["n"] == 6 and set(res) >= {"median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc",
-                                          "ms_per_image"}
+    assert res["n"] == 6 and set(res) >= {"median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "ms_per_image"}
     assert (run / "eval-test.json").is_file()
     lines = [ln for ln in (run / "predictions-test.txt").read_text().splitlines() if not ln.startswith("#")]
     assert len(lines) == 6 and len(lines[0].split()) == 13
@@ -65,8 +82,7 @@ def test_resume_continues_exactly(scene, tmp_path):
     """Exposure jitter on: its draws are seeded by the step, so a resumed run draws the same ones."""
     cfg3 = replace(TINY, epochs=3, exposure_jitter=1.0)
     straight = train_dfnet(scene, None, tmp_path / "a", cfg3, renderer=FloorRenderer(), progress=False)
-    half = train_dfnet(scene, None, tmp_path / "b", replace(cfg3, epochs=1), renderer=FloorRenderer(),
-                       progress=False)
+    half = train_dfnet(scene, None, tmp_path / "b", replace(cfg3, epochs=1), renderer=FloorRenderer(), progress=False)
     train_dfnet(scene, None, half, cfg3, resume=True, renderer=FloorRenderer(), progress=False)
     a = load_checkpoint(straight / "checkpoint.pt")
     b = load_checkpoint(half / "checkpoint.pt")
@@ -121,13 +137,31 @@ def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
     from dfnet.cli.main import main
 
     run = tmp_path / "cli"
-    assert main(["train", str(scene), "--out", str(run), "--preset", "synthetic", "--epochs", "1", "--no-rvs",
-                 "--no-render-pairs", "--triplet", "none", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                str(scene),
+                "--out",
+                str(run),
+                "--preset",
+                "synthetic",
+                "--epochs",
+                "1",
+                "--no-rvs",
+                "--no-render-pairs",
+                "--triplet",
+                "none",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     cfg = json.loads((run / "config.json").read_text())["config"]
     assert cfg["minutes"] is None and cfg["epochs"] == 1 and cfg["width_mult"] == 0.25
     assert main(["eval", str(run), "--json"]) == 0
     out = capsys.readouterr().out
-    result = json.loads(out[out.index("{"):])
+    result = json.loads(out[out.index("{") :])
     assert result["n"] == 6 and result["split"] == "test"
     assert main(["train", str(scene), "--out", str(tmp_path / "x"), "--preset", "synthetic", "--epochs", "1"]) == 2
 

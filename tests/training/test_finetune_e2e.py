@@ -41,7 +41,8 @@ def _write_scene(root: Path) -> None:
             apr = look_down(0.06 * i - 0.1 + 0.02 * seq, 0.03 * i - 0.05, 2.0 + 0.02 * seq)[None]
             img = ren.render(apr.float(), k, HW, torch.ones(1, 10) / 10)[0].clamp(0, 1)
             Image.fromarray((img.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)).save(
-                d / f"frame-{i:06d}.color.png")
+                d / f"frame-{i:06d}.color.png"
+            )
             raw = np.vstack([norm.raw_from_apr(apr.double())[0].numpy(), [0, 0, 0, 1]])
             np.savetxt(d / f"frame-{i:06d}.pose.txt", raw)
     np.savetxt(root / "camera-intrinsics.txt", np.array([[K[0], 0, K[2]], [0, K[1], K[3]], [0, 0, 1]]))
@@ -56,8 +57,11 @@ def runs(tmp_path, monkeypatch):
     Normalization.identity().save(dfnet_run / "normalization.json")
     nerf_run = tmp_path / "nerf"
     nerf_run.mkdir()
-    write_run(DfnetRun(path=dfnet_run, config=DfnetConfig(input_hw=HW, render_hw=(16, 16)).to_dict(), data=data,
-                       nerf=nerf_run))
+    write_run(
+        DfnetRun(
+            path=dfnet_run, config=DfnetConfig(input_hw=HW, render_hw=(16, 16)).to_dict(), data=data, nerf=nerf_run
+        )
+    )
     monkeypatch.setattr(nerfh, "load_nerf", lambda run, device: PlaneRenderer(), raising=False)
     return data, dfnet_run, nerf_run
 
@@ -71,7 +75,16 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     assert saved.protocol == "clean" and saved.config["render_scale"] == 0.5
     assert saved.unlabeled["split"] == "unlabeled" and saved.input_hw == HW
     assert set(json.loads((out / "config.json").read_text())) == {  # one key for the NeRF-H run: 'nerf'
-        "stage", "config", "data", "nerf", "dfnet_run", "dfnet", "protocol", "unlabeled", "input_hw"}
+        "stage",
+        "config",
+        "data",
+        "nerf",
+        "dfnet_run",
+        "dfnet",
+        "protocol",
+        "unlabeled",
+        "input_hw",
+    }
     metrics = json.loads((out / "metrics.json").read_text())
     # 5 unlabeled frames: positions 0 and 4 held out, 3 trained on; one epoch = 3 steps
     assert metrics["steps"] == 3 and metrics["unlabeled"]["n_holdout"] == 2
@@ -80,8 +93,21 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     model = load_dfnet(out)  # loadable like a DFNet run
     assert model.pose_head.weight.shape == (12, 32)
 
-    common = [str(dfnet_run), "--nerf", str(nerf_run), "--unlabeled", str(data), "--out", str(out),
-              "--preset", "quick", "--epochs", "2", "--resume", "--no-progress"]
+    common = [
+        str(dfnet_run),
+        "--nerf",
+        str(nerf_run),
+        "--unlabeled",
+        str(data),
+        "--out",
+        str(out),
+        "--preset",
+        "quick",
+        "--epochs",
+        "2",
+        "--resume",
+        "--no-progress",
+    ]
     assert main(["finetune", *common, "--lr", "1e-4"]) == 0
     assert "6 steps, protocol clean" in capsys.readouterr().out
     assert json.loads((out / "metrics.json").read_text())["steps"] == 6
@@ -114,8 +140,13 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
 
 def test_paper_protocol_subsamples_the_test_split(runs, tmp_path):
     data, dfnet_run, nerf_run = runs
-    out = finetune(dfnet_run, nerf_run, data, tmp_path / "dm-paper",
-                   FinetuneConfig(protocol="paper", paper_skip=2, epochs=1, holdout_every=2))
+    out = finetune(
+        dfnet_run,
+        nerf_run,
+        data,
+        tmp_path / "dm-paper",
+        FinetuneConfig(protocol="paper", paper_skip=2, epochs=1, holdout_every=2),
+    )
     u = load_run(out).unlabeled
     # test frames 0, 2, 4 (every 2nd); positions 0 and 2 held out
     assert u["protocol"] == "paper" and u["split"] == "test" and u["n_train"] == 1 and u["n_holdout"] == 2

@@ -53,8 +53,9 @@ def test_one_step_changes_only_the_regressor_and_keeps_bn_frozen(matching):
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.Adam(params, lr=1e-3)
     mc = matching_config(FinetuneConfig(matching=matching, render_scale=0.5))
-    loss = finetune_step(model, extractor if matching == "feature" else None, PlaneRenderer(), frames,
-                         torch.tensor([1]), mc, opt, params)
+    loss = finetune_step(
+        model, extractor if matching == "feature" else None, PlaneRenderer(), frames, torch.tensor([1]), mc, opt, params
+    )
     assert loss is not None and 0.0 < loss < 2.0
     after = model.state_dict()
     changed = {k for k in before if not torch.equal(before[k], after[k])}

@@ -27,20 +27,40 @@ sys.path.insert(0, str(HERE))
 from _stage_runner import nerf_config  # noqa: E402
 from test_ddp_stages import _env, max_weight_diff  # noqa: E402
 
-RUN_FILES = {"config.json", "normalization.json", "checkpoint.pt", "model.pt", "split.json", "pairs.pt",
-             "metrics.json", "history.json"}
+RUN_FILES = {
+    "config.json",
+    "normalization.json",
+    "checkpoint.pt",
+    "model.pt",
+    "split.json",
+    "pairs.pt",
+    "metrics.json",
+    "history.json",
+}
 
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    return make_scene(tmp_path_factory.mktemp("killscene") / "room", height=24, width=32, n_train=8, n_test=4,
-                      n_unlabeled=0, device="cpu")
+    return make_scene(
+        tmp_path_factory.mktemp("killscene") / "room",
+        height=24,
+        width=32,
+        n_train=8,
+        n_test=4,
+        n_unlabeled=0,
+        device="cpu",
+    )
 
 
 def _start(spec: dict, path: Path) -> subprocess.Popen:
     path.write_text(json.dumps(spec))
-    return subprocess.Popen([sys.executable, str(HERE / "_stage_runner.py"), str(path)], env=_env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, str(HERE / "_stage_runner.py"), str(path)],
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _check_run_folder(run: Path) -> int:
@@ -84,10 +104,15 @@ def _kill_and_resume(spec: dict, tmp: Path, rng: random.Random, max_kills: int =
 
 def test_nerf_sigkill_resume_matches_uninterrupted(scene, tmp_path):
     cfg = {"steps": 40, "checkpoint_seconds": 0.0}
-    ref = _start({"stage": "nerf", "scene": str(scene), "out": str(tmp_path / "ref"), "config": cfg},
-                 tmp_path / "ref.json")
-    killed = _kill_and_resume({"stage": "nerf", "scene": str(scene), "out": str(tmp_path / "killed"), "config": cfg},
-                              tmp_path, random.Random(7), max_kills=2)
+    ref = _start(
+        {"stage": "nerf", "scene": str(scene), "out": str(tmp_path / "ref"), "config": cfg}, tmp_path / "ref.json"
+    )
+    killed = _kill_and_resume(
+        {"stage": "nerf", "scene": str(scene), "out": str(tmp_path / "killed"), "config": cfg},
+        tmp_path,
+        random.Random(7),
+        max_kills=2,
+    )
     _, err = ref.communicate(timeout=120)
     assert ref.returncode == 0, err[-3000:]
     print(f"nerf killed at checkpoint steps {killed}")
@@ -101,10 +126,15 @@ def test_nerf_sigkill_resume_matches_uninterrupted(scene, tmp_path):
 def test_dfnet_sigkill_resume_matches_uninterrupted(scene, tmp_path):
     from dfnet.training.nerf import train_nerf
 
-    nerf = train_nerf(scene, tmp_path / "nerf", dataclasses.replace(nerf_config({}), steps=2), device="cpu",
-                      progress=False)
-    spec = {"stage": "dfnet", "scene": str(scene), "nerf": str(nerf),
-            "config": {"epochs": 6, "rvs_every": 3, "checkpoint_every_s": 0.0}}  # 3 batches an epoch: 18 steps
+    nerf = train_nerf(
+        scene, tmp_path / "nerf", dataclasses.replace(nerf_config({}), steps=2), device="cpu", progress=False
+    )
+    spec = {
+        "stage": "dfnet",
+        "scene": str(scene),
+        "nerf": str(nerf),
+        "config": {"epochs": 6, "rvs_every": 3, "checkpoint_every_s": 0.0},
+    }  # 3 batches an epoch: 18 steps
     ref = _start({**spec, "out": str(tmp_path / "ref")}, tmp_path / "ref.json")
     killed = _kill_and_resume({**spec, "out": str(tmp_path / "killed")}, tmp_path, random.Random(11), max_kills=2)
     _, err = ref.communicate(timeout=120)
@@ -132,8 +162,13 @@ def test_nerf_non_finite_loss_stops_and_keeps_last_good_checkpoint(scene, tmp_pa
     monkeypatch.setattr(GridField, "loss", poisoned)
     run = tmp_path / "nan"
     with pytest.raises(TrainingDiverged, match="step 3"):
-        train_nerf(scene, run, dataclasses.replace(nerf_config({}), steps=10, checkpoint_seconds=0.0),
-                   device="cpu", progress=False)
+        train_nerf(
+            scene,
+            run,
+            dataclasses.replace(nerf_config({}), steps=10, checkpoint_seconds=0.0),
+            device="cpu",
+            progress=False,
+        )
     ck = load_checkpoint(run / "checkpoint.pt")
     assert ck["step"] == 3 and load_checkpoint(run / "model.pt")["step"] == 3
     assert all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
@@ -158,8 +193,14 @@ def test_dfnet_non_finite_loss_stops_and_keeps_last_good_checkpoint(tmp_path, mo
     torch.set_num_threads(1)
     try:
         with pytest.raises(TrainingDiverged, match="non-finite"):
-            train_dfnet(scene, None, tmp_path / "run", dataclasses.replace(TINY, epochs=3, checkpoint_every_s=0.0),
-                        renderer=FloorRenderer(), progress=False)
+            train_dfnet(
+                scene,
+                None,
+                tmp_path / "run",
+                dataclasses.replace(TINY, epochs=3, checkpoint_every_s=0.0),
+                renderer=FloorRenderer(),
+                progress=False,
+            )
     finally:
         torch.set_num_threads(n)
     ck = load_checkpoint(tmp_path / "run" / "checkpoint.pt")

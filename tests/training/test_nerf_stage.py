@@ -17,15 +17,18 @@ from dfnet.training.nerf import PRESETS, train_nerf
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    return make_scene(tmp_path_factory.mktemp("nerfscene") / "room", height=12, width=16, n_train=5, n_test=3,
-                      n_unlabeled=0)
+    return make_scene(
+        tmp_path_factory.mktemp("nerfscene") / "room", height=12, width=16, n_train=5, n_test=3, n_unlabeled=0
+    )
 
 
 def _cfg(**kw):
-    cfg = preset(PRESETS, "synthetic", size_hw=(6, 8), rays_per_step=64, checkpoint_seconds=1e9, lr=1e-2,
-                 lr_final=1e-2, **kw)  # a constant rate: the schedule of a 3-step run differs from a 6-step one
-    return dataclasses.replace(cfg, grid=dataclasses.replace(cfg.grid, resolutions=(8, 16), proposal_resolution=8,
-                                                             n_proposal=12, n_samples=6))
+    cfg = preset(
+        PRESETS, "synthetic", size_hw=(6, 8), rays_per_step=64, checkpoint_seconds=1e9, lr=1e-2, lr_final=1e-2, **kw
+    )  # a constant rate: the schedule of a 3-step run differs from a 6-step one
+    return dataclasses.replace(
+        cfg, grid=dataclasses.replace(cfg.grid, resolutions=(8, 16), proposal_resolution=8, n_proposal=12, n_samples=6)
+    )
 
 
 def test_train_resume_is_exact_and_eval_runs(scene, tmp_path):
@@ -48,8 +51,25 @@ def test_train_resume_is_exact_and_eval_runs(scene, tmp_path):
 
 def test_cli_train_eval_render(scene, tmp_path, capsys):
     run = tmp_path / "grid"
-    assert main(["nerf", "train", str(scene), "--out", str(run), "--appearance", "frame", "--steps", "2",
-                 "--size", "6", "8"]) == 0
+    assert (
+        main(
+            [
+                "nerf",
+                "train",
+                str(scene),
+                "--out",
+                str(run),
+                "--appearance",
+                "frame",
+                "--steps",
+                "2",
+                "--size",
+                "6",
+                "8",
+            ]
+        )
+        == 0
+    )
     assert load_checkpoint(run / "model.pt")["field_spec"]["appearance"] == "frame"
     capsys.readouterr()
     assert main(["nerf", "eval", str(run), "--json"]) == 0
@@ -64,8 +84,9 @@ def test_mlp_field_trains_and_renders(scene, tmp_path):
     run = train_nerf(scene, tmp_path / "mlp", cfg, progress=False)
     spec = load_checkpoint(run / "model.pt")["field_spec"]
     assert spec["field"] == "mlp" and spec["mapping"] == "lookup"
-    img = load_nerf(run).render(torch.eye(3, 4).unsqueeze(0), torch.tensor([[4.0, 4.0, 2.0, 1.5]]), (3, 4),
-                                torch.full((1, 10), 0.1))
+    img = load_nerf(run).render(
+        torch.eye(3, 4).unsqueeze(0), torch.tensor([[4.0, 4.0, 2.0, 1.5]]), (3, 4), torch.full((1, 10), 0.1)
+    )
     assert img.shape == (1, 3, 3, 4) and torch.isfinite(img).all()
 
 

@@ -65,8 +65,9 @@ class Choices(Sequence):
         return v in self.values()
 
 
-def arg(default: Any = dataclasses.MISSING, *, help: str = "", positional: bool = False,
-        choices: Choices | None = None) -> Any:
+def arg(
+    default: Any = dataclasses.MISSING, *, help: str = "", positional: bool = False, choices: Choices | None = None
+) -> Any:
     """A dataclass field with CLI help text (and optionally positional, or with lazily read ``choices``)."""
     meta = {"help": help, "positional": positional, "choices": choices}
     if isinstance(default, list | dict | set):
@@ -106,17 +107,32 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
                 parser.add_argument(f.name, type=elem, nargs="+", choices=choices, help=help_text)
             else:
                 elem, choices = _scalar_type(tp)
-                parser.add_argument(f.name, type=elem, choices=choices, help=help_text,
-                                    nargs="?" if has_default else None, default=default)
+                parser.add_argument(
+                    f.name,
+                    type=elem,
+                    choices=choices,
+                    help=help_text,
+                    nargs="?" if has_default else None,
+                    default=default,
+                )
             continue
         flag = "--" + f.name.replace("_", "-")
         if tp is bool:
-            parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                                default=default, help=help_text)
+            parser.add_argument(
+                flag, dest=f.name, action=argparse.BooleanOptionalAction, default=default, help=help_text
+            )
         elif get_origin(tp) is tuple:
             elem, choices = _scalar_type(get_args(tp)[0])
-            parser.add_argument(flag, dest=f.name, type=elem, nargs="+", choices=choices,
-                                default=default, required=not has_default, help=help_text)
+            parser.add_argument(
+                flag,
+                dest=f.name,
+                type=elem,
+                nargs="+",
+                choices=choices,
+                default=default,
+                required=not has_default,
+                help=help_text,
+            )
         else:
             elem, choices = _scalar_type(tp)
             extra = {}
@@ -125,8 +141,16 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
                 extra = {"metavar": f.name.upper()}
                 help_text += " (%(choices)s)"
             shown = f" (default: {default})" if default is not None and has_default else ""
-            parser.add_argument(flag, dest=f.name, type=elem, choices=choices, default=default,
-                                required=not has_default, help=help_text + shown, **extra)
+            parser.add_argument(
+                flag,
+                dest=f.name,
+                type=elem,
+                choices=choices,
+                default=default,
+                required=not has_default,
+                help=help_text + shown,
+                **extra,
+            )
 
 
 def dataclass_from_namespace(cls: type, ns: argparse.Namespace):

@@ -37,8 +37,14 @@ class PosesOptions:
 def _load(o):
     from dfnet.data.loading import load_scene
 
-    return load_scene(o.path, format=o.format, dfnet_setup=o.dfnet_setup, skip_missing=o.skip_missing,
-                      trainskip=o.trainskip, testskip=o.testskip)
+    return load_scene(
+        o.path,
+        format=o.format,
+        dfnet_setup=o.dfnet_setup,
+        skip_missing=o.skip_missing,
+        trainskip=o.trainskip,
+        testskip=o.testskip,
+    )
 
 
 def run_info(o: InfoOptions) -> int:
@@ -62,8 +68,16 @@ def run_poses(o: PosesOptions) -> int:
 
 
 COMMANDS = [
-    Command(path=("data", "info"), options=InfoOptions, run=run_info,
-            help="summarise a dataset: format, splits, image size, intrinsics, camera spread, problems"),
-    Command(path=("data", "poses"), options=PosesOptions, run=run_poses,
-            help="write a split's camera-to-world poses (raw, apr or nerf frame), one line per image"),
+    Command(
+        path=("data", "info"),
+        options=InfoOptions,
+        run=run_info,
+        help="summarise a dataset: format, splits, image size, intrinsics, camera spread, problems",
+    ),
+    Command(
+        path=("data", "poses"),
+        options=PosesOptions,
+        run=run_poses,
+        help="write a split's camera-to-world poses (raw, apr or nerf frame), one line per image",
+    ),
 ]

@@ -24,12 +24,12 @@ def run(o: DemoOptions) -> int:
     from dfnet.pipeline.demo import DEMO_PRESETS, run_demo, summary_table
 
     t0 = time.monotonic()
-    res = run_demo(o.out, preset(DEMO_PRESETS, "quick" if o.quick else "full"), device=o.device,
-                   progress=o.progress)
+    res = run_demo(o.out, preset(DEMO_PRESETS, "quick" if o.quick else "full"), device=o.device, progress=o.progress)
     print()
     print(summary_table(res.results, res.oracle))
-    print(f"\npipeline time {time.monotonic() - t0:.0f} s; report: {res.report} "
-          f"(and {res.report.with_suffix('.html')})")
+    print(
+        f"\npipeline time {time.monotonic() - t0:.0f} s; report: {res.report} (and {res.report.with_suffix('.html')})"
+    )
     return 0
 
 

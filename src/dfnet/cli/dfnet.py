@@ -18,29 +18,39 @@ class TrainOptions:
     out: Path = arg(help="output run folder")
     nerf: Path | None = arg(None, help="NeRF-H run to render pairs and RVS views with (not needed by the baseline)")
     preset: str = arg(
-        "auto", help="starting settings: auto = synthetic for a 'dfnet make-scene' folder, cambridge for "
-                     "Cambridge layouts, else 7scenes (then the flags below); synthetic-imagenet = synthetic "
-                     "with the exact VGG16 for ImageNet weights",
-        choices=Choices("dfnet.training.dfnet_config:PRESETS", "auto"))
+        "auto",
+        help="starting settings: auto = synthetic for a 'dfnet make-scene' folder, cambridge for "
+        "Cambridge layouts, else 7scenes (then the flags below); synthetic-imagenet = synthetic "
+        "with the exact VGG16 for ImageNet weights",
+        choices=Choices("dfnet.training.dfnet_config:PRESETS", "auto"),
+    )
     backbone: str | None = arg(None, help="backbone network", choices=Choices("dfnet.models.dfnet:BackboneName"))
     weights: str | None = arg(None, help="initial weights: imagenet, random or a local state-dict file")
     triplet: str | None = arg(
-        None, help="feature loss: in-triplet mining (eq. 4-5), plain triplet (eq. 3), mse (collapse ablation), none",
-        choices=Choices(f"{_CFG}.triplet"))
-    triplet_distance: str | None = arg(None, help="triplet distance (dfnet.training.losses)",
-                                       choices=Choices(f"{_CFG}.triplet_distance"))
+        None,
+        help="feature loss: in-triplet mining (eq. 4-5), plain triplet (eq. 3), mse (collapse ablation), none",
+        choices=Choices(f"{_CFG}.triplet"),
+    )
+    triplet_distance: str | None = arg(
+        None, help="triplet distance (dfnet.training.losses)", choices=Choices(f"{_CFG}.triplet_distance")
+    )
     rvs: bool | None = arg(None, help="random view synthesis")
     render_pairs: bool | None = arg(None, help="train on NeRF-H renders at the training poses too")
     minutes: float | None = arg(None, help="wall-clock budget in minutes, rendering included (across resumes)")
     epochs: int | None = arg(None, help="maximum epochs")
     budget_clock: str | None = arg(
-        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)",
-        choices=Choices(f"{_CFG}.budget_clock"))
+        None,
+        help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)",
+        choices=Choices(f"{_CFG}.budget_clock"),
+    )
     batch_size: int | None = arg(None, help="frames per batch")
     lr: float | None = arg(None, help="Adam learning rate")
     split_rule: str | None = arg(
-        None, help="train/test split: the dataset's split files, even frames train / odd frames test, or llff "
-                   "(every 8th frame held out for test)", choices=Choices(f"{_CFG}.split_rule"))
+        None,
+        help="train/test split: the dataset's split files, even frames train / odd frames test, or llff "
+        "(every 8th frame held out for test)",
+        choices=Choices(f"{_CFG}.split_rule"),
+    )
     seed: int | None = arg(None, help="random seed")
     resume: bool = arg(False, help="continue the run in --out exactly from its checkpoint.pt")
     force: bool = arg(False, help="overwrite the run already in --out (instead of refusing; see --resume)")
@@ -57,19 +67,32 @@ def run_train(o: TrainOptions) -> int:
     from dfnet.training.dfnet_config import PRESETS
 
     name = chosen_preset(PRESETS, o.preset, o.data, o.device)
-    keys = ("backbone", "weights", "triplet", "triplet_distance", "rvs", "render_pairs", "epochs", "batch_size",
-            "lr", "split_rule", "seed", "budget_clock")
+    keys = (
+        "backbone",
+        "weights",
+        "triplet",
+        "triplet_distance",
+        "rvs",
+        "render_pairs",
+        "epochs",
+        "batch_size",
+        "lr",
+        "split_rule",
+        "seed",
+        "budget_clock",
+    )
     cfg = preset(PRESETS, name, **{k: getattr(o, k) for k in keys})
     if o.minutes is not None:
         cfg = dataclasses.replace(cfg, minutes=o.minutes)
     elif o.epochs is not None:  # an explicit epoch budget replaces the preset's time budget
         cfg = dataclasses.replace(cfg, minutes=None)
-    out = train_dfnet(o.data, o.nerf, o.out, cfg, resume=o.resume, force=o.force, device=o.device,
-                      progress=o.progress)
+    out = train_dfnet(o.data, o.nerf, o.out, cfg, resume=o.resume, force=o.force, device=o.device, progress=o.progress)
     m = json.loads((out / "metrics.json").read_text())
-    print(f"{out}: preset {name}, stopped ({m['stop_reason']}) after {m['epochs']} epochs / {m['steps']} steps in "
-          f"{m['elapsed_s']:.1f} s ({m['render_s']:.1f} s rendering); best validation loss {m['best_val_loss']:.5f} "
-          f"at epoch {m['best_epoch']}")
+    print(
+        f"{out}: preset {name}, stopped ({m['stop_reason']}) after {m['epochs']} epochs / {m['steps']} steps in "
+        f"{m['elapsed_s']:.1f} s ({m['render_s']:.1f} s rendering); best validation loss {m['best_val_loss']:.5f} "
+        f"at epoch {m['best_epoch']}"
+    )
     return 0
 
 
@@ -80,21 +103,28 @@ class EvalOptions:
     json: bool = arg(False, help="print the result as JSON")
     refine: int = arg(0, help="test-time refinement steps per image (direct feature matching against NeRF-H)")
     refine_matching: str | None = arg(
-        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
-        choices=Choices("dfnet.localization.matching:MatchingKind"))
-    split_rule: str | None = arg(None, help="train/test split of the dataset (default: the run's own)",
-                                 choices=Choices("dfnet.data.splits:SplitRule"))
+        None,
+        help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
+        choices=Choices("dfnet.localization.matching:MatchingKind"),
+    )
+    split_rule: str | None = arg(
+        None,
+        help="train/test split of the dataset (default: the run's own)",
+        choices=Choices("dfnet.data.splits:SplitRule"),
+    )
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
 
 
 def format_result(run: Path, r: dict) -> str:
     acc = ", ".join(f"{k} {100 * v:.1f}%" for k, v in r["acc"].items())
     how = f" ({r['refine_matching']})" if "refine_matching" in r else ""
-    return (f"{run} [{r['split']}, n={r['n']}, refine {r['refine']}{how}]\n"
-            f"  median {r['median_t_m']:.4f} m, {r['median_r_deg']:.3f} deg\n"
-            f"  mean   {r['mean_t_m']:.4f} m, {r['mean_r_deg']:.3f} deg\n"
-            f"  within {acc}\n"
-            f"  {r['ms_per_image']:.2f} ms per image")
+    return (
+        f"{run} [{r['split']}, n={r['n']}, refine {r['refine']}{how}]\n"
+        f"  median {r['median_t_m']:.4f} m, {r['median_r_deg']:.3f} deg\n"
+        f"  mean   {r['mean_t_m']:.4f} m, {r['mean_r_deg']:.3f} deg\n"
+        f"  within {acc}\n"
+        f"  {r['ms_per_image']:.2f} ms per image"
+    )
 
 
 def run_eval(o: EvalOptions) -> int:
@@ -106,8 +136,16 @@ def run_eval(o: EvalOptions) -> int:
 
 
 COMMANDS = [
-    Command(path=("train",), options=TrainOptions, run=run_train,
-            help="train DFNet (or, with --triplet none --no-rvs --no-render-pairs, the PoseNet-style baseline)"),
-    Command(path=("eval",), options=EvalOptions, run=run_eval,
-            help="pose errors of a DFNet run on a split (writes RUN/eval-<split>.json, RUN/predictions-<split>.txt)"),
+    Command(
+        path=("train",),
+        options=TrainOptions,
+        run=run_train,
+        help="train DFNet (or, with --triplet none --no-rvs --no-render-pairs, the PoseNet-style baseline)",
+    ),
+    Command(
+        path=("eval",),
+        options=EvalOptions,
+        run=run_eval,
+        help="pose errors of a DFNet run on a split (writes RUN/eval-<split>.json, RUN/predictions-<split>.txt)",
+    ),
 ]

@@ -16,10 +16,12 @@ _FORMATS = Choices("dfnet.evaluation.posefiles:PoseFormat")
 class EvalPosesOptions:
     pred: Path = arg(help="predicted poses, one frame per line")
     gt: Path = arg(help="ground-truth poses (a pose file, or a dataset folder with --gt-format scene)")
-    format: str = arg("12col", help="format of --pred (12col: name? + camera-to-world 3x4 row-major)",
-                      choices=_FORMATS)
-    gt_format: str | None = arg(None, help="format of --gt (default: same as --format); scene: a dataset folder",
-                                choices=Choices("dfnet.evaluation.compare:GtFormat"))
+    format: str = arg("12col", help="format of --pred (12col: name? + camera-to-world 3x4 row-major)", choices=_FORMATS)
+    gt_format: str | None = arg(
+        None,
+        help="format of --gt (default: same as --format); scene: a dataset folder",
+        choices=Choices("dfnet.evaluation.compare:GtFormat"),
+    )
     split: str = arg("test", help="split of the dataset used as ground truth with --gt-format scene")
     json: bool = arg(False, help="print the metrics as JSON (the keys of `dfnet eval`)")
     outdoor: bool = arg(False, help="add the outdoor thresholds (0.25m/2deg, 0.5m/5deg, 5m/10deg)")
@@ -29,8 +31,10 @@ class EvalPosesOptions:
 def format_summary(s: dict) -> str:
     """Two-line human-readable form of a metrics dict."""
     acc = "  ".join(f"{k}: {v * 100:.1f}%" for k, v in s["acc"].items())
-    return (f"n={s['n']}  median {s['median_t_m']:.3f} m / {s['median_r_deg']:.2f} deg  "
-            f"mean {s['mean_t_m']:.3f} m / {s['mean_r_deg']:.2f} deg\n{acc}")
+    return (
+        f"n={s['n']}  median {s['median_t_m']:.3f} m / {s['median_r_deg']:.2f} deg  "
+        f"mean {s['mean_t_m']:.3f} m / {s['mean_r_deg']:.2f} deg\n{acc}"
+    )
 
 
 def run_eval_poses(o: EvalPosesOptions) -> int:
@@ -80,10 +84,22 @@ def run_report(o: ReportOptions) -> int:
 
 
 COMMANDS = [
-    Command(("eval-poses",), EvalPosesOptions, run_eval_poses,
-            help="evaluate a per-frame pose file against ground truth (median/mean errors, accuracies)"),
-    Command(("export-poses",), ExportPosesOptions, run_export_poses,
-            help="write a run's predictions for a split as a pose file, in the dataset's metric frame"),
-    Command(("report",), ReportOptions, run_report,
-            help="write report.md and a self-contained report.html with tables and figures"),
+    Command(
+        ("eval-poses",),
+        EvalPosesOptions,
+        run_eval_poses,
+        help="evaluate a per-frame pose file against ground truth (median/mean errors, accuracies)",
+    ),
+    Command(
+        ("export-poses",),
+        ExportPosesOptions,
+        run_export_poses,
+        help="write a run's predictions for a split as a pose file, in the dataset's metric frame",
+    ),
+    Command(
+        ("report",),
+        ReportOptions,
+        run_report,
+        help="write report.md and a self-contained report.html with tables and figures",
+    ),
 ]

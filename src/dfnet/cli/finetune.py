@@ -14,29 +14,42 @@ _CFG = "dfnet.training.finetune_config:FinetuneConfig"
 
 @dataclass(frozen=True)
 class FinetuneOptions:
-    dfnet_run: Path = arg(help="the DFNet run to fine-tune (its model is also the frozen feature extractor)",
-                          positional=True)
+    dfnet_run: Path = arg(
+        help="the DFNet run to fine-tune (its model is also the frozen feature extractor)", positional=True
+    )
     nerf: Path = arg(help="the NeRF-H run to render with")
-    unlabeled: str = arg(help="unlabeled images: DATA or DATA:SPLIT (clean: default split 'unlabeled'; "
-                              "paper: the test split, every 5th / 2nd frame)")
+    unlabeled: str = arg(
+        help="unlabeled images: DATA or DATA:SPLIT (clean: default split 'unlabeled'; "
+        "paper: the test split, every 5th / 2nd frame)"
+    )
     out: Path = arg(help="output run folder")
-    preset: str = arg("auto", help="starting settings (then the flags below); auto: cpu for a 'dfnet make-scene' "
-                                   "folder or without a GPU, else paper",
-                      choices=Choices("dfnet.training.finetune_config:PRESETS", "auto"))
-    matching: str | None = arg(None, help="feature (L_dm) or photometric (baseline)",
-                               choices=Choices(f"{_CFG}.matching"))
+    preset: str = arg(
+        "auto",
+        help="starting settings (then the flags below); auto: cpu for a 'dfnet make-scene' "
+        "folder or without a GPU, else paper",
+        choices=Choices("dfnet.training.finetune_config:PRESETS", "auto"),
+    )
+    matching: str | None = arg(
+        None, help="feature (L_dm) or photometric (baseline)", choices=Choices(f"{_CFG}.matching")
+    )
     cosine: str | None = arg(None, help="cosine form of L_dm", choices=Choices(f"{_CFG}.cosine"))
     levels: tuple[int, ...] | None = arg(None, help="feature levels matched (0 finest, 1 middle, 2 coarse)")
-    protocol: str | None = arg(None, help="where unlabeled images come from (default clean)",
-                               choices=Choices(f"{_CFG}.protocol"))
-    split_rule: str | None = arg(None, help="train/test split of the unlabeled dataset (default: the DFNet run's)",
-                                 choices=Choices(f"{_CFG}.split_rule"))
+    protocol: str | None = arg(
+        None, help="where unlabeled images come from (default clean)", choices=Choices(f"{_CFG}.protocol")
+    )
+    split_rule: str | None = arg(
+        None,
+        help="train/test split of the unlabeled dataset (default: the DFNet run's)",
+        choices=Choices(f"{_CFG}.split_rule"),
+    )
     lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
     minutes: float | None = arg(None, help="training-time budget, minutes (counted across resumes)")
     epochs: int | None = arg(None, help="epoch budget (passes over the unlabeled frames)")
     budget_clock: str | None = arg(
-        None, help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)",
-        choices=Choices(f"{_CFG}.budget_clock"))
+        None,
+        help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)",
+        choices=Choices(f"{_CFG}.budget_clock"),
+    )
     resume: bool = arg(False, help="continue the run in --out from its checkpoint.pt")
     force: bool = arg(False, help="overwrite the run already in --out (instead of refusing; see --resume)")
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
@@ -53,11 +66,22 @@ def run_finetune(o: FinetuneOptions) -> int:
     name = chosen_preset(PRESETS, o.preset, parse_data_split(o.unlabeled)[0], o.device)
     keys = ("matching", "cosine", "levels", "protocol", "split_rule", "lr", "budget_clock")
     cfg = with_budget(preset(PRESETS, name, **{k: getattr(o, k) for k in keys}), o.minutes, o.epochs)
-    out = finetune(o.dfnet_run, o.nerf, o.unlabeled, o.out, cfg, resume=o.resume, force=o.force, device=o.device,
-                   progress=o.progress)
+    out = finetune(
+        o.dfnet_run,
+        o.nerf,
+        o.unlabeled,
+        o.out,
+        cfg,
+        resume=o.resume,
+        force=o.force,
+        device=o.device,
+        progress=o.progress,
+    )
     metrics = json.loads((out / "metrics.json").read_text())
-    print(f"{out}: {metrics['steps']} steps, protocol {metrics['protocol']}, held-out matching loss "
-          f"{metrics['initial_holdout_loss']:.4f} -> {metrics['best_holdout_loss']:.4f} (step {metrics['best_step']})")
+    print(
+        f"{out}: {metrics['steps']} steps, protocol {metrics['protocol']}, held-out matching loss "
+        f"{metrics['initial_holdout_loss']:.4f} -> {metrics['best_holdout_loss']:.4f} (step {metrics['best_step']})"
+    )
     return 0
 
 
@@ -67,12 +91,15 @@ class LocalizeOptions:
     images: tuple[Path, ...] = arg(help="image files (PNG/JPEG), resized to the run's input size", positional=True)
     refine: int = arg(0, help="test-time refinement steps per image (direct matching against NeRF-H)")
     refine_matching: str | None = arg(
-        None, help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
-        choices=Choices("dfnet.localization.matching:MatchingKind"))
+        None,
+        help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
+        choices=Choices("dfnet.localization.matching:MatchingKind"),
+    )
     json: bool = arg(False, help="print one JSON document instead of text")
     nerf: Path | None = arg(None, help="NeRF-H run (default: the one recorded in the run)")
-    intrinsics: tuple[float, ...] | None = arg(None, help="fx fy cx cy in pixels of the given images "
-                                                          "(default: the run's dataset)")
+    intrinsics: tuple[float, ...] | None = arg(
+        None, help="fx fy cx cy in pixels of the given images (default: the run's dataset)"
+    )
     loss: bool = arg(True, help="report the matching loss at the pose (renders once per image)")
     device: str | None = arg(None, help="cpu, cuda, ... (default: CUDA when present)")
 
@@ -83,9 +110,11 @@ def format_localization(r) -> str:
     loss = "n/a" if r.loss is None else f"{r.loss:.5f}"
     if r.refine_steps and r.initial_loss is not None:
         loss = f"{r.initial_loss:.5f} -> {loss} ({r.refine_steps} steps)"
-    return (f"{r.name}  loss {loss}  {r.ms:.1f} ms\n"
-            f"  12col {m}\n"
-            f"  tum   {' '.join(f'{v:.6f}' for v in t)} {' '.join(f'{v:.6f}' for v in q)}")
+    return (
+        f"{r.name}  loss {loss}  {r.ms:.1f} ms\n"
+        f"  12col {m}\n"
+        f"  tum   {' '.join(f'{v:.6f}' for v in t)} {' '.join(f'{v:.6f}' for v in q)}"
+    )
 
 
 def run_localize(o: LocalizeOptions) -> int:
@@ -94,11 +123,27 @@ def run_localize(o: LocalizeOptions) -> int:
 
     if o.intrinsics is not None and len(o.intrinsics) != 4:
         raise ConfigError(f"--intrinsics takes 4 numbers (fx fy cx cy), got {len(o.intrinsics)}")
-    results = localize_images(o.run, list(o.images), refine=o.refine, intrinsics=o.intrinsics, nerf_run=o.nerf,
-                              device=o.device, with_loss=o.loss, refine_matching=o.refine_matching)
+    results = localize_images(
+        o.run,
+        list(o.images),
+        refine=o.refine,
+        intrinsics=o.intrinsics,
+        nerf_run=o.nerf,
+        device=o.device,
+        with_loss=o.loss,
+        refine_matching=o.refine_matching,
+    )
     if o.json:
-        print(json.dumps({"run": str(o.run), "frame": "raw (dataset metric frame, OpenCV camera axes)",
-                          "images": [r.to_dict() for r in results]}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "run": str(o.run),
+                    "frame": "raw (dataset metric frame, OpenCV camera axes)",
+                    "images": [r.to_dict() for r in results],
+                },
+                indent=2,
+            )
+        )
     else:
         for r in results:
             print(format_localization(r))
@@ -106,8 +151,16 @@ def run_localize(o: LocalizeOptions) -> int:
 
 
 COMMANDS = [
-    Command(("finetune",), FinetuneOptions, run_finetune,
-            help="DFNet_dm: fine-tune a DFNet run's pose regressor on unlabeled images by direct feature matching"),
-    Command(("localize",), LocalizeOptions, run_localize,
-            help="localize image files with a DFNet / DFNet_dm run (pose in the dataset frame, matching loss, ms)"),
+    Command(
+        ("finetune",),
+        FinetuneOptions,
+        run_finetune,
+        help="DFNet_dm: fine-tune a DFNet run's pose regressor on unlabeled images by direct feature matching",
+    ),
+    Command(
+        ("localize",),
+        LocalizeOptions,
+        run_localize,
+        help="localize image files with a DFNet / DFNet_dm run (pose in the dataset frame, matching loss, ms)",
+    ),
 ]

@@ -26,17 +26,22 @@ class MakeSceneOptions:
     seed: int = arg(0, help="random seed (textures, paths, exposure, transients)")
     """Random seed."""
     unlabeled_walk: str = arg(
-        "route", help="the unlabeled sequence's walk: another revisit of the training route, or along the test "
-                      "walk's path a few cm off it (covering the test area at other poses)",
-        choices=Choices("dfnet.data.synthetic.writer:UnlabeledWalk"))
+        "route",
+        help="the unlabeled sequence's walk: another revisit of the training route, or along the test "
+        "walk's path a few cm off it (covering the test area at other poses)",
+        choices=Choices("dfnet.data.synthetic.writer:UnlabeledWalk"),
+    )
     """Walk of the unlabeled sequence."""
-    unlabeled_transients: float = arg(0.15, help="fraction of the unlabeled frames with a transient occluder "
-                                                 "(train and test: 0.15)")
+    unlabeled_transients: float = arg(
+        0.15, help="fraction of the unlabeled frames with a transient occluder (train and test: 0.15)"
+    )
     """Fraction of unlabeled frames with a transient occluder."""
     overwrite: bool = arg(False, help="replace an existing non-empty OUT")
     """Replace an existing folder."""
-    device: str | None = arg(None, help="torch device for the ray caster (default: CUDA when present); "
-                             "bytes are reproducible per kind of device")
+    device: str | None = arg(
+        None,
+        help="torch device for the ray caster (default: CUDA when present); bytes are reproducible per kind of device",
+    )
     """Torch device of the ray caster."""
     threads: int = arg(1, help="torch CPU threads while rendering (1 is fastest on a busy shared machine)")
     """Intra-op CPU threads."""
@@ -49,17 +54,30 @@ def run_make_scene(opts: MakeSceneOptions) -> int:
 
     total = opts.n_train + opts.n_test + opts.n_unlabeled
     with tqdm(total=total, unit="frame", desc="make-scene") as bar:
-        out = make_scene(opts.out, height=opts.height, width=opts.width, n_train=opts.n_train, n_test=opts.n_test,
-                         n_unlabeled=opts.n_unlabeled, seed=opts.seed, unlabeled_walk=opts.unlabeled_walk,
-                         unlabeled_transients=opts.unlabeled_transients,
-                         overwrite=opts.overwrite, device=opts.device,
-                         threads=opts.threads,
-                         progress=bar.update)
+        out = make_scene(
+            opts.out,
+            height=opts.height,
+            width=opts.width,
+            n_train=opts.n_train,
+            n_test=opts.n_test,
+            n_unlabeled=opts.n_unlabeled,
+            seed=opts.seed,
+            unlabeled_walk=opts.unlabeled_walk,
+            unlabeled_transients=opts.unlabeled_transients,
+            overwrite=opts.overwrite,
+            device=opts.device,
+            threads=opts.threads,
+            progress=bar.update,
+        )
     print(out)
     return 0
 
 
 COMMANDS = [
-    Command(path=("make-scene",), options=MakeSceneOptions, run=run_make_scene,
-            help="write the embedded synthetic room (train/test/unlabeled) in the 7-Scenes layout"),
+    Command(
+        path=("make-scene",),
+        options=MakeSceneOptions,
+        run=run_make_scene,
+        help="write the embedded synthetic room (train/test/unlabeled) in the 7-Scenes layout",
+    ),
 ]

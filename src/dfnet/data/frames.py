@@ -45,8 +45,16 @@ class Frames:
         return len(self.names)
 
     def to(self, device) -> Frames:
-        return Frames(self.names, self.indices, self.images.to(device), self.world_from_cam_apr.to(device),
-                      self.intrinsics.to(device), self.histograms.to(device), self.hw, self.split)
+        return Frames(
+            self.names,
+            self.indices,
+            self.images.to(device),
+            self.world_from_cam_apr.to(device),
+            self.intrinsics.to(device),
+            self.histograms.to(device),
+            self.hw,
+            self.split,
+        )
 
 
 def target_hw(scene: Scene, indices: np.ndarray, size_hw: tuple[int, int] | int | None) -> tuple[int, int]:
@@ -68,8 +76,13 @@ def target_hw(scene: Scene, indices: np.ndarray, size_hw: tuple[int, int] | int 
     return resized_hw(first, int(size_hw))
 
 
-def load_frames(scene: Scene, split: str = "all", size_hw: tuple[int, int] | int | None = None,
-                bins: int = 10, workers: int | None = None) -> Frames:
+def load_frames(
+    scene: Scene,
+    split: str = "all",
+    size_hw: tuple[int, int] | int | None = None,
+    bins: int = 10,
+    workers: int | None = None,
+) -> Frames:
     """Decode the images of ``split`` once, resized (area interpolation) to ``size_hw``.
 
     ``size_hw``: (H, W), or an int short side, or None for the full size. ``bins`` histogram bins.

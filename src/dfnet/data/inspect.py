@@ -86,7 +86,8 @@ def format_info(info: dict) -> str:
         f"image size (H, W): {info['image_size']}",
         f"intrinsics (fx, fy, cx, cy): {info['intrinsics']}  camera model {info['camera_model']}",
         f"camera spread: {sp['max_from_centre']:.3f} m from the centre, extent "
-        + " x ".join(f"{v:.3f}" for v in sp["extent_xyz"]) + " m",
+        + " x ".join(f"{v:.3f}" for v in sp["extent_xyz"])
+        + " m",
     ]
     if "sequences" in info:
         lines.append("sequences: " + ", ".join(f"{k} ({v})" for k, v in info["sequences"].items()))

@@ -108,8 +108,14 @@ def load_scene(
         if depths is None and scene.points is not None and len(scene.points):
             depths = depths_of_points(scene.world_from_cam_raw[train], scene.points)
         norm = auto_normalization(scene.world_from_cam_raw[train], depths)
-    log.debug("%s: %s scene, %d frames, splits %s, normalization %s", root, name, len(scene),
-              {k: len(v) for k, v in scene.splits.items()}, norm.source)
+    log.debug(
+        "%s: %s scene, %d frames, splits %s, normalization %s",
+        root,
+        name,
+        len(scene),
+        {k: len(v) for k, v in scene.splits.items()},
+        norm.source,
+    )
     return scene.with_normalization(norm)
 
 
@@ -123,8 +129,9 @@ def _check_values(scene: Scene) -> None:
     bad = np.flatnonzero(~np.all(np.isfinite(scene.world_from_cam_raw), axis=(1, 2)) | (np.abs(t).max(1) > MAX_COORD_M))
     if len(bad):
         i = int(bad[0])
-        raise DataError(scene.image_path(i), f"frame {i}: camera centre {t[i].tolist()} is not finite or beyond "
-                        f"{MAX_COORD_M:g} m")
+        raise DataError(
+            scene.image_path(i), f"frame {i}: camera centre {t[i].tolist()} is not finite or beyond {MAX_COORD_M:g} m"
+        )
     k = scene.intrinsics
     bad = np.flatnonzero(~np.all(np.isfinite(k), axis=1) | (k[:, 0] <= 0) | (k[:, 1] <= 0))
     if len(bad):
@@ -162,5 +169,6 @@ def require_split(scene: Scene, split: str) -> np.ndarray:
     where = _SPLIT_SOURCES.get(scene.format, "{root} (this format has only 'all')")
     expected = where.format(root=scene.root, split=split, Name=split.capitalize())
     hint = "; hold out every 8th frame with --split-rule llff" if split in ("train", "test") else ""
-    raise DataError(scene.root,
-                    f"no split {split!r} (expected {expected}); this scene has {sorted(scene.splits)}{hint}")
+    raise DataError(
+        scene.root, f"no split {split!r} (expected {expected}); this scene has {sorted(scene.splits)}{hint}"
+    )

@@ -105,8 +105,11 @@ def match_pose_files(pred: PoseFile, gt: PoseFile) -> MatchedErrors:
         p = pred.world_from_cam[idx]
     else:
         if len(pred) != len(gt):
-            raise DataError(pred.path, f"{len(pred)} poses but the ground truth {gt.path} has {len(gt)}; without "
-                                       "image names on both sides rows are matched by order, so the counts must agree")
+            raise DataError(
+                pred.path,
+                f"{len(pred)} poses but the ground truth {gt.path} has {len(gt)}; without "
+                "image names on both sides rows are matched by order, so the counts must agree",
+            )
         p = pred.world_from_cam
     t_err, r_err = pose_errors(torch.from_numpy(p), torch.from_numpy(gt.world_from_cam))
     return MatchedErrors(
@@ -176,7 +179,8 @@ def evaluate_pose_files(
 def write_frame_errors(m: MatchedErrors, path: str | Path) -> Path:
     """Per-frame errors as text: ``name t_err_m r_err_deg`` (the row index when matched by order)."""
     names = m.names if m.names is not None else [str(i) for i in range(len(m.t_err_m))]
-    lines = ["# name t_err_m r_err_deg"] + [f"{n} {float(t)!r} {float(r)!r}"
-                                            for n, t, r in zip(names, m.t_err_m, m.r_err_deg, strict=True)]
+    lines = ["# name t_err_m r_err_deg"] + [
+        f"{n} {float(t)!r} {float(r)!r}" for n, t, r in zip(names, m.t_err_m, m.r_err_deg, strict=True)
+    ]
     atomic_write_text(path, "\n".join(lines) + "\n")
     return Path(path)

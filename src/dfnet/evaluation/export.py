@@ -51,4 +51,3 @@ def export_predictions(
         header = f"{header}\n{listing}" if header else listing
         names = None
     return write_poses(out, pred, format, names, header=header if format in ("12col", "tum") else None, **kw)
-

@@ -63,8 +63,13 @@ def render_frames(renderer: NerfRenderer, frames: Frames, hist: Tensor | None = 
     outs = []
     for s in range(0, len(frames), batch):
         sl = slice(s, s + batch)
-        outs.append(renderer.render(frames.world_from_cam_apr[sl].to(dev), frames.intrinsics[sl].to(dev), frames.hw,
-                                    hist[sl].to(dev)).clamp(0, 1).cpu())
+        outs.append(
+            renderer.render(
+                frames.world_from_cam_apr[sl].to(dev), frames.intrinsics[sl].to(dev), frames.hw, hist[sl].to(dev)
+            )
+            .clamp(0, 1)
+            .cpu()
+        )
     return torch.cat(outs)
 
 
@@ -85,8 +90,15 @@ def render_fps(renderer: NerfRenderer, frames: Frames, hw: tuple[int, int] = (60
     return n / (time.perf_counter() - t0)
 
 
-def evaluate_nerf(run: str | Path, split: str = "test", *, device: str | torch.device = "cpu",
-                  data: str | Path | None = None, frames: Frames | None = None, fps_renders: int = 5) -> dict:
+def evaluate_nerf(
+    run: str | Path,
+    split: str = "test",
+    *,
+    device: str | torch.device = "cpu",
+    data: str | Path | None = None,
+    frames: Frames | None = None,
+    fps_renders: int = 5,
+) -> dict:
     """PSNR and SSIM (means over the split's frames, each rendered with its own histogram at the
     training resolution) and single-image render speed at 80x60. Keys: psnr, ssim, fps_80x60, n,
     psnr_per_frame."""
@@ -96,12 +108,18 @@ def evaluate_nerf(run: str | Path, split: str = "test", *, device: str | torch.d
     pred = render_frames(renderer, frames)
     p = psnr(pred, frames.images)
     s = ssim(pred, frames.images)
-    return {"psnr": float(p.mean()), "ssim": float(s.mean()), "fps_80x60": render_fps(renderer, frames, n=fps_renders),
-            "n": len(frames), "psnr_per_frame": [round(float(v), 3) for v in p]}
+    return {
+        "psnr": float(p.mean()),
+        "ssim": float(s.mean()),
+        "fps_80x60": render_fps(renderer, frames, n=fps_renders),
+        "n": len(frames),
+        "psnr_per_frame": [round(float(v), 3) for v in p],
+    }
 
 
-def write_render_strips(run: str | Path, split: str, out: str | Path, *, device: str | torch.device = "cpu",
-                        limit: int | None = None) -> Path:
+def write_render_strips(
+    run: str | Path, split: str, out: str | Path, *, device: str | torch.device = "cpu", limit: int | None = None
+) -> Path:
     """PNG strips ``real | render | render with another frame's histogram`` (the frame half the split
     away) for each frame of ``split``; returns ``out``."""
     from PIL import Image
@@ -111,8 +129,16 @@ def write_render_strips(run: str | Path, split: str, out: str | Path, *, device:
     frames = _run_frames(run, split, renderer)
     n = len(frames) if limit is None else min(limit, len(frames))
     other = frames.histograms.roll(max(1, len(frames) // 2), dims=0)
-    sub = Frames(frames.names[:n], frames.indices[:n], frames.images[:n], frames.world_from_cam_apr[:n],
-                 frames.intrinsics[:n], frames.histograms[:n], frames.hw, frames.split)
+    sub = Frames(
+        frames.names[:n],
+        frames.indices[:n],
+        frames.images[:n],
+        frames.world_from_cam_apr[:n],
+        frames.intrinsics[:n],
+        frames.histograms[:n],
+        frames.hw,
+        frames.split,
+    )
     own = render_frames(renderer, sub)
     swapped = render_frames(renderer, sub, other[:n])
     out.mkdir(parents=True, exist_ok=True)

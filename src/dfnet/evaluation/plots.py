@@ -86,14 +86,24 @@ def plot_trajectories(
     axes = fig.subplots(rows, 2, squeeze=False)
     sc = None
     for row, (name, (pp, t, r)) in enumerate(errs.items()):
-        for col, (a, b, xl, yl) in enumerate([(0, 1, "horizontal 1 (m)", "horizontal 2 (m)"),
-                                              (0, 2, "horizontal 1 (m)", "height (m)")]):
+        for col, (a, b, xl, yl) in enumerate(
+            [(0, 1, "horizontal 1 (m)", "horizontal 2 (m)"), (0, 2, "horizontal 1 (m)", "height (m)")]
+        ):
             ax = axes[row, col]
             segs = np.stack([proj_g[:, [a, b]], pp[:, [a, b]]], axis=1)
             ax.add_collection(LineCollection(segs, colors="0.6", linewidths=0.6, label="error"))
             ax.plot(proj_g[:, a], proj_g[:, b], "-", color="k", lw=1.0, marker=".", ms=3, label="ground truth")
-            sc = ax.scatter(pp[:, a], pp[:, b], c=r, cmap="viridis", norm=norm, s=14, edgecolors="none",
-                            label="prediction", zorder=3)
+            sc = ax.scatter(
+                pp[:, a],
+                pp[:, b],
+                c=r,
+                cmap="viridis",
+                norm=norm,
+                s=14,
+                edgecolors="none",
+                label="prediction",
+                zorder=3,
+            )
             ax.set_aspect("equal", adjustable="datalim")
             ax.set_xlabel(xl)
             ax.set_ylabel(yl)
@@ -139,8 +149,10 @@ def plot_error_cdfs(
         _cdf(ax_t, t, label, colour, "--" if variant else "-")
         _cdf(ax_r, r, label, colour, "--" if variant else "-")
         t_hi, r_hi = max(t_hi, np.percentile(t, 98)), max(r_hi, np.percentile(r, 98))
-    for ax, thr, hi, unit, label in [(ax_t, t_thresholds, t_hi, "m", "translation error (m)"),
-                                     (ax_r, r_thresholds, r_hi, "°", "rotation error (deg)")]:
+    for ax, thr, hi, unit, label in [
+        (ax_t, t_thresholds, t_hi, "m", "translation error (m)"),
+        (ax_r, r_thresholds, r_hi, "°", "rotation error (deg)"),
+    ]:
         last = -np.inf
         for v in thr:
             if v <= hi * 1.1:
@@ -218,10 +230,25 @@ def plot_rvs_poses(
     for poses, colour, label in [(tr, "k", "training camera"), (vi, "tab:orange", "RVS virtual camera")]:
         c = (poses[:, :, 3] - origin) @ basis.T
         d = (poses[:, :, :3] @ fwd) @ basis.T * span * 0.06
-        ax.quiver(c[:, 0], c[:, 1], d[:, 0], d[:, 1], color=colour, angles="xy", scale_units="xy", scale=1,
-                  width=0.004, label=label)
-    link = np.stack([((tr[np.arange(len(vi)) % len(tr), :, 3] - origin) @ basis.T)[:, :2],
-                     ((vi[:, :, 3] - origin) @ basis.T)[:, :2]], axis=1)
+        ax.quiver(
+            c[:, 0],
+            c[:, 1],
+            d[:, 0],
+            d[:, 1],
+            color=colour,
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            width=0.004,
+            label=label,
+        )
+    link = np.stack(
+        [
+            ((tr[np.arange(len(vi)) % len(tr), :, 3] - origin) @ basis.T)[:, :2],
+            ((vi[:, :, 3] - origin) @ basis.T)[:, :2],
+        ],
+        axis=1,
+    )
     ax.add_collection(LineCollection(link, colors="tab:orange", linewidths=0.5, alpha=0.5))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("horizontal 1 (m)")

@@ -14,8 +14,7 @@ from matplotlib.figure import Figure
 
 from dfnet.evaluation.plots import _np, _save
 
-RENDER_COLUMNS = ("real image", "NeRF-H (own histogram)", "NeRF-H (another frame's histogram)",
-                  "NeRF-W (frame code)")
+RENDER_COLUMNS = ("real image", "NeRF-H (own histogram)", "NeRF-H (another frame's histogram)", "NeRF-W (frame code)")
 
 
 def as_hwc(img) -> np.ndarray:
@@ -58,7 +57,7 @@ def pca_rgb(features: Sequence[object], *, max_pixels: int = 20000, seed: int = 
     out, start = [], 0
     for m in maps:
         n = m.shape[1] * m.shape[2]
-        out.append(rgb[start:start + n].reshape(m.shape[1], m.shape[2], 3))
+        out.append(rgb[start : start + n].reshape(m.shape[1], m.shape[2], 3))
         start += n
     return out
 
@@ -112,8 +111,9 @@ def plot_render_strip(path: str | Path, rows: Sequence[Sequence[object | None]],
 
     Pass ``notes={(row, 2): "histogram of ..."}`` to say whose histogram the third column used.
     """
-    return plot_image_grid(path, rows, col_titles=RENDER_COLUMNS, row_titles=row_titles,
-                           title="NeRF-H renders at the true pose", **kw)
+    return plot_image_grid(
+        path, rows, col_titles=RENDER_COLUMNS, row_titles=row_titles, title="NeRF-H renders at the true pose", **kw
+    )
 
 
 def plot_feature_maps(
@@ -134,16 +134,23 @@ def plot_feature_maps(
     per_level = [pca_rgb([features[lb][lv] for lb in labels]) for lv in range(n_levels)]
     rows = [[images[lb], *(per_level[lv][i] for lv in range(n_levels))] for i, lb in enumerate(labels)]
     names = level_names or [f"features, level {lv} (PCA -> RGB)" for lv in range(n_levels)]
-    return plot_image_grid(path, rows, col_titles=["image", *names], row_titles=labels,
-                           title="DFNet feature maps: equal colours mean similar features", **kw)
+    return plot_image_grid(
+        path,
+        rows,
+        col_titles=["image", *names],
+        row_titles=labels,
+        title="DFNet feature maps: equal colours mean similar features",
+        **kw,
+    )
 
 
-def plot_rvs_samples(path: str | Path, images: Sequence[object], titles: Sequence[str] | None = None, *,
-                     ncols: int = 4, **kw) -> Path:
+def plot_rvs_samples(
+    path: str | Path, images: Sequence[object], titles: Sequence[str] | None = None, *, ncols: int = 4, **kw
+) -> Path:
     """RVS virtual views (NeRF renders at perturbed poses) in a grid of ``ncols`` columns, optional per-image titles."""
-    rows = [list(images[s:s + ncols]) for s in range(0, len(images), ncols)]
+    rows = [list(images[s : s + ncols]) for s in range(0, len(images), ncols)]
     rows[-1] += [None] * (ncols - len(rows[-1]))
-    names = [list(titles[s:s + ncols]) for s in range(0, len(titles), ncols)] if titles is not None else None
+    names = [list(titles[s : s + ncols]) for s in range(0, len(titles), ncols)] if titles is not None else None
     return _titled_grid(Path(path), rows, names, **kw)
 
 
@@ -151,8 +158,9 @@ def _titled_grid(path: Path, rows, titles, *, cell_inches: float = 2.6, figsize=
     nr, nc = len(rows), len(rows[0])
     first = as_hwc(rows[0][0])
     aspect = first.shape[0] / first.shape[1]
-    fig = Figure(figsize=figsize or (cell_inches * nc + 0.3, (cell_inches * aspect + 0.35) * nr + 0.5),
-                 layout="constrained")
+    fig = Figure(
+        figsize=figsize or (cell_inches * nc + 0.3, (cell_inches * aspect + 0.35) * nr + 0.5), layout="constrained"
+    )
     axes = fig.subplots(nr, nc, squeeze=False)
     for i in range(nr):
         for j in range(nc):

@@ -134,8 +134,12 @@ def _read_12col(path: Path) -> PoseFile:
         named = len(tok) in (13, 17) and not _is_number(tok[0])
         n_num = len(tok) - named
         if n_num not in (12, 16) or (len(tok) in (13, 17) and not named):
-            raise DataError(path, f"expected 12 numbers (3x4 camera-to-world, row-major; or 16 for a 4x4), "
-                                  f"optionally after an image name; found {len(tok)} fields", line=line)
+            raise DataError(
+                path,
+                f"expected 12 numbers (3x4 camera-to-world, row-major; or 16 for a 4x4), "
+                f"optionally after an image name; found {len(tok)} fields",
+                line=line,
+            )
         if has_names is None:
             has_names = named
         elif has_names != named:
@@ -172,15 +176,19 @@ def _read_tum(path: Path) -> PoseFile:
 
 def _read_w2c(path: Path, fmt: str) -> PoseFile:
     quats, trans, names = [], [], []
-    spec = ("name qw qx qy qz tx ty tz rot_err_deg tr_err_m inliers" if fmt == "ace"
-            else "name qw qx qy qz tx ty tz [confidence]")
+    spec = (
+        "name qw qx qy qz tx ty tz rot_err_deg tr_err_m inliers"
+        if fmt == "ace"
+        else "name qw qx qy qz tx ty tz [confidence]"
+    )
     allowed = (11,) if fmt == "ace" else (8, 9)
     cols = ["rot_err_deg", "tr_err_m", "inliers"] if fmt == "ace" else ["confidence"]
     got: dict[str, list[float]] = {c: [] for c in cols}
     for line, tok in _rows(path):
         if len(tok) not in allowed:
-            raise DataError(path, f"expected '{spec}' ({' or '.join(map(str, allowed))} fields), found {len(tok)}",
-                            line=line)
+            raise DataError(
+                path, f"expected '{spec}' ({' or '.join(map(str, allowed))} fields), found {len(tok)}", line=line
+            )
         vals = _floats(tok[1:], path, line, f"numbers after the name in '{spec}'")
         _finite(vals[:7], path, line, "pose entries")
         _check_quat(vals[:4], path, line)
@@ -246,8 +254,9 @@ def write_poses(
     written as ``#`` comment lines first.
     """
     path = Path(path)
-    p = np.asarray(world_from_cam.detach().cpu() if isinstance(world_from_cam, torch.Tensor) else world_from_cam,
-                   dtype=np.float64)
+    p = np.asarray(
+        world_from_cam.detach().cpu() if isinstance(world_from_cam, torch.Tensor) else world_from_cam, dtype=np.float64
+    )
     if p.ndim != 3 or p.shape[1:] not in ((3, 4), (4, 4)):
         raise ValueError(f"{path}: expected poses of shape (n, 3, 4), got {p.shape}")
     p = np.ascontiguousarray(p[:, :3, :4])

@@ -91,13 +91,19 @@ def render_figures(rep, runs: RenderRuns, split: str, figs: Path, config: Render
     except Exception as e:  # noqa: BLE001 - a report lists what it cannot draw
         rep.missing.append(f"render, feature, L_dm and RVS figures: cannot load the NeRF-H run {nerf.path}: {e}")
         return
-    steps = [("render strip", lambda: _strip(rep, nerf, nerf_w, renderer, split, figs, config, device)),
-             ("RVS samples", lambda: _rvs(rep, nerf, dfnet, renderer, figs, config, device))]
+    steps = [
+        ("render strip", lambda: _strip(rep, nerf, nerf_w, renderer, split, figs, config, device)),
+        ("RVS samples", lambda: _rvs(rep, nerf, dfnet, renderer, figs, config, device)),
+    ]
     if dfnet is None:
         rep.missing.append("feature maps and the L_dm curve: no DFNet run given")
     else:
-        steps += [("feature maps and L_dm curve",
-                   lambda: _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device))]
+        steps += [
+            (
+                "feature maps and L_dm curve",
+                lambda: _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device),
+            )
+        ]
     for name, fn in steps:
         try:
             with torch.no_grad():
@@ -130,17 +136,24 @@ def _strip(rep, nerf, nerf_w, renderer, split, figs, config, device) -> None:
     if nerf_w is not None:
         from dfnet.models.nerfh import load_nerf
 
-        w = _render(load_nerf(nerf_w.path, device), f.world_from_cam_apr[idx], f.intrinsics[idx], f.hw, hist[idx],
-                    device)
+        w = _render(
+            load_nerf(nerf_w.path, device), f.world_from_cam_apr[idx], f.intrinsics[idx], f.hw, hist[idx], device
+        )
     else:
         rep.missing.append("NeRF-W (frame code) column of the render strip: no NeRF run with frame codes given")
     rows = [[f.images[i], own[j], swapped[j], None if w is None else w[j]] for j, i in enumerate(idx)]
     titles = [_short(f.names[i]) for i in idx]
     notes = {(j, 2): f"histogram of {_short(f.names[o])}" for j, o in enumerate(other)}
     p = plot_render_strip(figs / "renders.png", rows, titles, notes=notes)
-    rep.add("figure", (p, "Real test image | NeRF-H render at the true pose with the frame's own histogram | with "
-                          "the most different histogram of the split | NeRF-W with frame codes (mean training "
-                          "code, since test frames have none)."))
+    rep.add(
+        "figure",
+        (
+            p,
+            "Real test image | NeRF-H render at the true pose with the frame's own histogram | with "
+            "the most different histogram of the split | NeRF-W with frame codes (mean training "
+            "code, since test frames have none).",
+        ),
+    )
 
 
 def _rvs_settings(dfnet) -> tuple[float, float, float]:
@@ -154,15 +167,22 @@ def _rvs(rep, nerf, dfnet, renderer, figs, config, device) -> None:
     f = _frames(nerf, "train", nerf.run.input_hw, config.short_side)
     trans, rot, d_max = _rvs_settings(dfnet)
     gen = torch.Generator().manual_seed(config.seed)
-    virtual = perturb_poses(f.world_from_cam_apr.double(), trans_max=trans, rot_max_deg=rot, d_max=d_max,
-                            generator=gen).to(f.world_from_cam_apr.dtype)
+    virtual = perturb_poses(
+        f.world_from_cam_apr.double(), trans_max=trans, rot_max_deg=rot, d_max=d_max, generator=gen
+    ).to(f.world_from_cam_apr.dtype)
     idx = _evenly(len(f), config.rvs_samples)
     imgs = _render(renderer, virtual[idx], f.intrinsics[idx], f.hw, f.histograms[idx], device)
     t, r = pose_errors(virtual[idx], f.world_from_cam_apr[idx])
     titles = [f"{_short(f.names[i])}: +{float(a):.2f} m, {float(b):.1f}°" for i, a, b in zip(idx, t, r, strict=True)]
     p = plot_rvs_samples(figs / "rvs_samples.png", list(imgs), titles)
-    rep.add("figure", (p, f"Random view synthesis: NeRF-H renders at training poses perturbed by up to {trans:g} m "
-                          f"per axis and {rot:g}° per world axis (title: offset from the source pose)."))
+    rep.add(
+        "figure",
+        (
+            p,
+            f"Random view synthesis: NeRF-H renders at training poses perturbed by up to {trans:g} m "
+            f"per axis and {rot:g}° per world axis (title: offset from the source pose).",
+        ),
+    )
     p = plot_rvs_poses(figs / "rvs_poses.png", f.world_from_cam_apr, virtual, camera_up=(0.0, 1.0, 0.0))
     rep.add("figure", (p, "Training cameras (black) and one RVS virtual camera drawn from each (orange), top view."))
 
@@ -174,21 +194,34 @@ def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device)
     model = load_dfnet(dfnet.path, device).eval()
     f = _frames(dfnet, split, dfnet.run.input_hw, config.short_side)
     i = _evenly(len(f), 1)[0]
-    real = f.images[i:i + 1]
-    rendered = _render(renderer, f.world_from_cam_apr[i:i + 1], f.intrinsics[i:i + 1], f.hw, f.histograms[i:i + 1],
-                       device)
+    real = f.images[i : i + 1]
+    rendered = _render(
+        renderer, f.world_from_cam_apr[i : i + 1], f.intrinsics[i : i + 1], f.hw, f.histograms[i : i + 1], device
+    )
     levels = tuple(LEVELS)
     fr = [x[0].cpu() for x in extract_features(model, real.to(device), levels)]
     fn = [x[0].cpu() for x in extract_features(model, rendered.to(device), levels)]
-    p = plot_feature_maps(figs / "features.png", {"real image": real[0], "NeRF-H render": rendered[0]},
-                          {"real image": fr, "NeRF-H render": fn},
-                          level_names=[f"level {lv} (PCA of {fr[lv].shape[0]} ch.)" for lv in levels])
-    rep.add("figure", (p, f"DFNet features of a real test image ({f.names[i]}) and of the NeRF-H render at its pose: "
-                          "the first three principal components (fitted on both maps together) as RGB, "
-                          "so matching colours mean matching features (paper fig. 3)."))
+    p = plot_feature_maps(
+        figs / "features.png",
+        {"real image": real[0], "NeRF-H render": rendered[0]},
+        {"real image": fr, "NeRF-H render": fn},
+        level_names=[f"level {lv} (PCA of {fr[lv].shape[0]} ch.)" for lv in levels],
+    )
+    rep.add(
+        "figure",
+        (
+            p,
+            f"DFNet features of a real test image ({f.names[i]}) and of the NeRF-H render at its pose: "
+            "the first three principal components (fitted on both maps together) as RGB, "
+            "so matching colours mean matching features (paper fig. 3).",
+        ),
+    )
     opts = finetune.run.config if finetune is not None else {}
-    mc = MatchingConfig(cosine=opts.get("cosine", "per_channel"), levels=tuple(opts.get("levels", (0,))),
-                        render_scale=float(opts.get("render_scale", 0.25)))
+    mc = MatchingConfig(
+        cosine=opts.get("cosine", "per_channel"),
+        levels=tuple(opts.get("levels", (0,))),
+        render_scale=float(opts.get("render_scale", 0.25)),
+    )
     _loss_curve(rep, model, renderer, f, mc, figs, config, device, _rvs_settings(dfnet))
 
 
@@ -218,19 +251,32 @@ def _loss_curve(rep, model, renderer, f, mc, figs, config, device, rvs) -> None:
     for i in frames:
         for kind, off in offsets.items():
             poses = _offset_poses(f.world_from_cam_apr[i], kind, off)
-            imgs = render_for_matching(lambda p, kk, hw, h: renderer.render(p, kk, hw, h), poses.to(device),
-                                       f.intrinsics[i].expand(k, 4).to(device), f.hw,
-                                       f.histograms[i].expand(k, -1).to(device), mc.render_scale)
-            real = f.images[i:i + 1].expand(k, -1, -1, -1).to(device)
+            imgs = render_for_matching(
+                lambda p, kk, hw, h: renderer.render(p, kk, hw, h),
+                poses.to(device),
+                f.intrinsics[i].expand(k, 4).to(device),
+                f.hw,
+                f.histograms[i].expand(k, -1).to(device),
+                mc.render_scale,
+            )
+            real = f.images[i : i + 1].expand(k, -1, -1, -1).to(device)
             curves[kind]["feature loss L_dm"] += matching_loss(model, real, imgs, mc).cpu().numpy() / len(frames)
             curves[kind]["photometric (RGB MSE)"] += matching_loss(None, real, imgs, photo).cpu().numpy() / len(frames)
-    p = plot_loss_vs_offset(figs / "loss_vs_offset.png",
-                            {n: (offsets["t"], v) for n, v in curves["t"].items()},
-                            {n: (offsets["r"], v) for n, v in curves["r"].items()})
-    rep.add("figure", (p, f"Matching loss against a pose offset from the true pose, averaged over {len(frames)} test "
-                          f"frame(s): translation along the camera's right axis (left), pan about its up axis "
-                          f"(right). Each curve is rescaled to [0, 1] (its minimum to its maximum) to compare "
-                          f"shapes. Feature loss: {mc.cosine} cosine, levels {list(mc.levels)}, renders at "
-                          f"{mc.render_scale:g} of the input size."))
+    p = plot_loss_vs_offset(
+        figs / "loss_vs_offset.png",
+        {n: (offsets["t"], v) for n, v in curves["t"].items()},
+        {n: (offsets["r"], v) for n, v in curves["r"].items()},
+    )
+    rep.add(
+        "figure",
+        (
+            p,
+            f"Matching loss against a pose offset from the true pose, averaged over {len(frames)} test "
+            f"frame(s): translation along the camera's right axis (left), pan about its up axis "
+            f"(right). Each curve is rescaled to [0, 1] (its minimum to its maximum) to compare "
+            f"shapes. Feature loss: {mc.cosine} cosine, levels {list(mc.levels)}, renders at "
+            f"{mc.render_scale:g} of the input size.",
+        ),
+    )
     if not math.isfinite(float(curves["t"]["feature loss L_dm"].sum())):
         rep.missing.append("L_dm curve: non-finite losses")

@@ -50,8 +50,18 @@ def _timed(fn, device: torch.device):
     return out, time.perf_counter() - t0
 
 
-def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, device, batch: int,
-            info: DfnetRun | FinetuneRun, renderer=None, matching: str | None = None):
+def _refine(
+    model,
+    nerf_run,
+    frames: Frames,
+    apr: torch.Tensor,
+    steps: int,
+    device,
+    batch: int,
+    info: DfnetRun | FinetuneRun,
+    renderer=None,
+    matching: str | None = None,
+):
     from dfnet.localization.refine import refine_config_for_run, refine_poses
 
     if renderer is None:
@@ -63,16 +73,32 @@ def _refine(model, nerf_run, frames: Frames, apr: torch.Tensor, steps: int, devi
     poses, losses = [], []
     for i in range(0, len(frames), batch):
         sl = slice(i, i + batch)
-        res = refine_poses(model, renderer, frames.images[sl], apr[sl], frames.intrinsics[sl],
-                           frames.histograms[sl], steps, refine_config_for_run(info, matching))
+        res = refine_poses(
+            model,
+            renderer,
+            frames.images[sl],
+            apr[sl],
+            frames.intrinsics[sl],
+            frames.histograms[sl],
+            steps,
+            refine_config_for_run(info, matching),
+        )
         poses.append(res.world_from_cam_apr.detach())
         losses.append(res.loss.detach())
     return torch.cat(poses), torch.cat(losses)
 
 
-def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batch: int = 16,
-                  device: str | torch.device | None = None, renderer=None,
-                  refine_matching: str | None = None, split_rule: str | None = None) -> Predictions:
+def predict_split(
+    run: str | Path,
+    split: str = "test",
+    refine: int = 0,
+    *,
+    batch: int = 16,
+    device: str | torch.device | None = None,
+    renderer=None,
+    refine_matching: str | None = None,
+    split_rule: str | None = None,
+) -> Predictions:
     """Predict every frame of ``split`` of the run's dataset with its selected model (``RUN/model.pt``).
 
     ``refine`` > 0 refines each pose by that many steps of direct matching against the run's NeRF-H
@@ -87,8 +113,9 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
             raise ConfigError(f"{run}: a retrieval run has no network to refine with; use --refine 0")
         from dfnet.evaluation.retrieval import predict_retrieval
 
-        return predict_retrieval(run, split, device=pick_device(str(device) if device is not None else None),
-                                 split_rule=split_rule)
+        return predict_retrieval(
+            run, split, device=pick_device(str(device) if device is not None else None), split_rule=split_rule
+        )
     info = _load_run(run)
     data, hw, rule, nerf = info.data, info.input_hw, info.split_rule, info.nerf
     dev = pick_device(str(device) if device is not None else None)
@@ -99,7 +126,7 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
 
     def forward():
         with torch.no_grad():
-            return torch.cat([model.predict_pose(frames.images[i:i + batch]) for i in range(0, len(frames), batch)])
+            return torch.cat([model.predict_pose(frames.images[i : i + batch]) for i in range(0, len(frames), batch)])
 
     pose12, seconds = _timed(forward, dev)
     m = matrix_from_pose12(pose12.double())
@@ -107,20 +134,26 @@ def predict_split(run: str | Path, split: str = "test", refine: int = 0, *, batc
     loss = None
     if refine > 0:
         (apr, loss_t), t_ref = _timed(
-            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, info, renderer, refine_matching),
-            dev)
+            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, info, renderer, refine_matching), dev
+        )
         seconds += t_ref
         apr = apr.double()
         loss = loss_t.double().cpu().numpy()
     raw = norm.raw_from_apr(apr.cpu())
     gt = np.asarray(scene.world_from_cam_raw[frames.indices], dtype=np.float64)
-    return Predictions(names=frames.names, world_from_cam=raw.numpy(), gt=gt,
-                       ms_per_image=1000.0 * seconds / len(frames), loss=loss,
-                       outdoor=scene.outdoor)
+    return Predictions(
+        names=frames.names,
+        world_from_cam=raw.numpy(),
+        gt=gt,
+        ms_per_image=1000.0 * seconds / len(frames),
+        loss=loss,
+        outdoor=scene.outdoor,
+    )
 
 
-def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, refine_matching: str | None = None,
-                 **kw) -> dict:
+def evaluate_run(
+    run: str | Path, split: str = "test", refine: int = 0, refine_matching: str | None = None, **kw
+) -> dict:
     """Errors of ``split`` (metric keys of :func:`summarize_errors` plus ``ms_per_image``, ``split``, ``refine``,
     and ``refine_matching`` when given).
 
@@ -130,20 +163,39 @@ def evaluate_run(run: str | Path, split: str = "test", refine: int = 0, refine_m
     run = Path(run)
     p = predict_split(run, split, refine, refine_matching=refine_matching, **kw)
     t_err, r_err = pose_errors(torch.from_numpy(p.world_from_cam), torch.from_numpy(p.gt))
-    result = {**summarize_errors(t_err.numpy(), r_err.numpy(), outdoor=p.outdoor),
-              "ms_per_image": p.ms_per_image, "split": split, "refine": int(refine)}
+    result = {
+        **summarize_errors(t_err.numpy(), r_err.numpy(), outdoor=p.outdoor),
+        "ms_per_image": p.ms_per_image,
+        "split": split,
+        "refine": int(refine),
+    }
     suffix = split if refine == 0 else f"{split}-refine{refine}"
     if refine and refine_matching is not None:
         result["refine_matching"] = refine_matching
         suffix += f"-{refine_matching}"
     atomic_write_json(run / f"eval-{suffix}.json", result)
-    export_predictions(run / f"predictions-{suffix}.txt", p.names, p.world_from_cam, p.gt, "12col", loss=p.loss,
-                       header=f"dfnet eval {run} --split {split} --refine {refine}"
-                              f"{' --refine-matching ' + refine_matching if 'refine_matching' in result else ''}: "
-                              "camera-to-world, raw frame")
-    log.info("%s %s: median %.3f m / %.2f deg, mean %.3f m / %.2f deg, n=%d, %.1f ms/image", run, split,
-             result["median_t_m"], result["median_r_deg"], result["mean_t_m"], result["mean_r_deg"], result["n"],
-             result["ms_per_image"])
+    export_predictions(
+        run / f"predictions-{suffix}.txt",
+        p.names,
+        p.world_from_cam,
+        p.gt,
+        "12col",
+        loss=p.loss,
+        header=f"dfnet eval {run} --split {split} --refine {refine}"
+        f"{' --refine-matching ' + refine_matching if 'refine_matching' in result else ''}: "
+        "camera-to-world, raw frame",
+    )
+    log.info(
+        "%s %s: median %.3f m / %.2f deg, mean %.3f m / %.2f deg, n=%d, %.1f ms/image",
+        run,
+        split,
+        result["median_t_m"],
+        result["median_r_deg"],
+        result["mean_t_m"],
+        result["mean_r_deg"],
+        result["n"],
+        result["ms_per_image"],
+    )
     return result
 
 
@@ -162,11 +214,16 @@ def export_poses(
     """
     p = predict_split(Path(run), split, refine=refine)
     gt = np.asarray(p.gt, dtype=np.float64)
-    header = (f"dfnet export-poses {run} --split {split} --refine {refine}: camera-to-world, raw dataset frame "
-              f"(metres, OpenCV camera axes)")
+    header = (
+        f"dfnet export-poses {run} --split {split} --refine {refine}: camera-to-world, raw dataset frame "
+        f"(metres, OpenCV camera axes)"
+    )
     paths = [export_predictions(out, p.names, p.world_from_cam, gt, format, loss=p.loss, header=header)]
     if gt_out is not None:
-        paths.append(export_predictions(gt_out, p.names, gt, None, format,
-                                        header=f"ground truth of split {split} of the run {run}'s dataset"))
+        paths.append(
+            export_predictions(
+                gt_out, p.names, gt, None, format, header=f"ground truth of split {split} of the run {run}'s dataset"
+            )
+        )
     log.info("wrote %d poses of split %s to %s", len(gt), split, paths[0])
     return paths

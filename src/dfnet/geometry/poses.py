@@ -147,6 +147,7 @@ def pose_errors(pred: Tensor, gt: Tensor) -> tuple[Tensor, Tensor]:
 def error_medians(t_err_m, r_err_deg) -> tuple[float, float]:
     """Median translation and rotation errors the way the field's tables take them: for an even count, the
     mean of the two middle values (numpy's median; ``torch.median`` returns the lower one). Arrays or tensors."""
+
     def med(x) -> float:
         x = x.detach().cpu().numpy() if hasattr(x, "detach") else x
         return float(np.median(np.asarray(x, dtype=np.float64)))

@@ -51,4 +51,3 @@ def perturb_poses(
     t = torch.maximum(torch.minimum(t, hi.to(dt) + d_max), lo.to(dt) - d_max)
     r = rot @ world_from_cam[:, :3, :3]
     return torch.cat([r, t.unsqueeze(-1)], dim=-1)
-

@@ -27,6 +27,7 @@ from dfnet.runs import load_run
 
 log = logging.getLogger(__name__)
 
+
 @dataclass(frozen=True)
 class Localization:
     """One localized image."""
@@ -49,16 +50,28 @@ class Localization:
 
     def to_dict(self) -> dict:
         t, q = self.tum()
-        return {"name": self.name, "world_from_cam": self.world_from_cam.reshape(-1).tolist(),
-                "translation": t, "quaternion_xyzw": q, "loss": self.loss, "initial_loss": self.initial_loss,
-                "ms": round(self.ms, 2), "refine_steps": self.refine_steps}
+        return {
+            "name": self.name,
+            "world_from_cam": self.world_from_cam.reshape(-1).tolist(),
+            "translation": t,
+            "quaternion_xyzw": q,
+            "loss": self.loss,
+            "initial_loss": self.initial_loss,
+            "ms": round(self.ms, 2),
+            "refine_steps": self.refine_steps,
+        }
 
 
 class RunLocalizer:
     """A DFNet / DFNet_dm run loaded for inference (see the module docstring)."""
 
-    def __init__(self, run: str | Path, device: str | torch.device | None = None, nerf_run: str | Path | None = None,
-                 refine_config: RefineConfig | None = None):
+    def __init__(
+        self,
+        run: str | Path,
+        device: str | torch.device | None = None,
+        nerf_run: str | Path | None = None,
+        refine_config: RefineConfig | None = None,
+    ):
         from dfnet.models.dfnet import load_dfnet
 
         self.run = Path(run)
@@ -106,12 +119,14 @@ class RunLocalizer:
         """The network's poses, rotations projected onto SO(3). (B, 3, H, W) -> (B, 3, 4), APR frame."""
         return orthonormal_pose(self.model.predict_pose(images).reshape(-1, 3, 4))
 
-    def refine(self, images: Tensor, init_world_from_cam_apr: Tensor, intrinsics: Tensor, hist: Tensor,
-               steps: int) -> RefineResult:
+    def refine(
+        self, images: Tensor, init_world_from_cam_apr: Tensor, intrinsics: Tensor, hist: Tensor, steps: int
+    ) -> RefineResult:
         """Test-time refinement of APR-frame poses (``steps = 0``: only the loss at the start)."""
         extractor = self.model if self.refine_config.matching.matching == "feature" else None
-        return refine_poses(extractor, self.renderer, images, init_world_from_cam_apr, intrinsics, hist, steps,
-                            self.refine_config)
+        return refine_poses(
+            extractor, self.renderer, images, init_world_from_cam_apr, intrinsics, hist, steps, self.refine_config
+        )
 
 
 def localize_images(
@@ -144,8 +159,11 @@ def localize_images(
     out = []
     for path in images:
         path = Path(path)
-        k = scale_intrinsics(np.asarray(intrinsics, dtype=np.float64), image_size(path), hw) if base_k is None \
+        k = (
+            scale_intrinsics(np.asarray(intrinsics, dtype=np.float64), image_size(path), hw)
+            if base_k is None
             else base_k
+        )
         img = torch.from_numpy(load_image(path, hw)).permute(2, 0, 1)[None].to(loc.device)
         k_t = torch.as_tensor(np.asarray(k), dtype=torch.float32, device=loc.device)[None]
         if want_loss:

@@ -66,8 +66,12 @@ def refine_config_for_run(run: DfnetRun | FinetuneRun, matching: str | None = No
     on the finest level at its own render size (``render_hw`` / ``input_hw``). ``matching`` ('feature' or
     'photometric') replaces the kind of loss, at the same render size."""
     if isinstance(run, FinetuneRun):
-        mc = MatchingConfig(matching=run.option("matching"), cosine=run.option("cosine"),
-                            levels=tuple(run.option("levels")), render_scale=float(run.option("render_scale")))
+        mc = MatchingConfig(
+            matching=run.option("matching"),
+            cosine=run.option("cosine"),
+            levels=tuple(run.option("levels")),
+            render_scale=float(run.option("render_scale")),
+        )
     else:
         mc = MatchingConfig(render_scale=run.render_hw[0] / run.input_hw[0])
     if matching is not None:

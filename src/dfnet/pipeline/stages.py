@@ -58,9 +58,11 @@ def run_stages(stages: list[Stage], state_path: Path, echo: Callable[[str], None
             results[stage.name] = rec.get("result")
             echo(f"[{i}/{len(stages)}] {stage.title}: done earlier ({_fmt(rec.get('seconds', 0))}), skipped")
             continue
-        remaining = sum(s.estimate_s for s in stages[i - 1:] if state.get(s.name, {}).get("status") != "done")
-        echo(f"[{i}/{len(stages)}] {stage.title} (about {_fmt(stage.estimate_s * spent_ratio)}; "
-             f"pipeline ETA {_fmt(remaining * spent_ratio)})")
+        remaining = sum(s.estimate_s for s in stages[i - 1 :] if state.get(s.name, {}).get("status") != "done")
+        echo(
+            f"[{i}/{len(stages)}] {stage.title} (about {_fmt(stage.estimate_s * spent_ratio)}; "
+            f"pipeline ETA {_fmt(remaining * spent_ratio)})"
+        )
         resume = rec.get("status") == "started"
         state[stage.name] = {"status": "started"}
         atomic_write_json(state_path, state)

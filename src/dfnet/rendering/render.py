@@ -86,8 +86,23 @@ def _composite_field(out: FieldOutput, z: Tensor, deltas: Tensor, beta_min: floa
     return composite_nerfw(out.sigma, rgb, out.sigma_t, out.rgb_t, out.beta, z, deltas, beta_min=beta_min)
 
 
-def _render_chunk(origins, dirs, near, far, field_fn, cond, *, coarse_fn, n_samples, n_importance, hierarchy,
-                  perturb, generator, last_delta, beta_min) -> RenderOutput:
+def _render_chunk(
+    origins,
+    dirs,
+    near,
+    far,
+    field_fn,
+    cond,
+    *,
+    coarse_fn,
+    n_samples,
+    n_importance,
+    hierarchy,
+    perturb,
+    generator,
+    last_delta,
+    beta_min,
+) -> RenderOutput:
     viewdirs = dirs / dirs.norm(dim=-1, keepdim=True)
     extra: dict = {}
     if hierarchy == "nerf":
@@ -97,8 +112,9 @@ def _render_chunk(origins, dirs, near, far, field_fn, cond, *, coarse_fn, n_samp
             comp_c = _composite_field(out_c, z, deltas_from_depths(z, last_delta), beta_min)
             extra.update(coarse_weights=comp_c.weights, coarse_rgb=comp_c.rgb if out_c.rgb is not None else None)
             if n_importance > 0:
-                z_f = sample_pdf(midpoints(z), comp_c.weights[:, 1:-1], n_importance, det=not perturb,
-                                 generator=generator)
+                z_f = sample_pdf(
+                    midpoints(z), comp_c.weights[:, 1:-1], n_importance, det=not perturb, generator=generator
+                )
                 z = torch.cat([z, z_f], dim=-1).sort(dim=-1).values
         deltas = deltas_from_depths(z, last_delta)
     elif hierarchy == "proposal":
@@ -108,8 +124,9 @@ def _render_chunk(origins, dirs, near, far, field_fn, cond, *, coarse_fn, n_samp
             out_c = coarse_fn(_points(origins, dirs, z_c), viewdirs, cond)
             comp_c = _composite_field(out_c, z_c, edges.diff(dim=-1), beta_min)
             extra.update(coarse_weights=comp_c.weights, coarse_edges=edges)
-            edges = sample_pdf(edges, comp_c.weights, n_importance + 1, det=not perturb, generator=generator,
-                               stratified=True)
+            edges = sample_pdf(
+                edges, comp_c.weights, n_importance + 1, det=not perturb, generator=generator, stratified=True
+            )
         z, deltas = midpoints(edges), edges.diff(dim=-1)
         extra["edges"] = edges
     else:
@@ -117,8 +134,16 @@ def _render_chunk(origins, dirs, near, far, field_fn, cond, *, coarse_fn, n_samp
     out = field_fn(_points(origins, dirs, z), viewdirs, cond)
     comp = _composite_field(out, z, deltas, beta_min)
     return RenderOutput(
-        rgb=comp.rgb, rgb_static=comp.rgb_static, depth=comp.depth, opacity=comp.opacity, weights=comp.weights,
-        z=z, deltas=deltas, beta=comp.beta, sigma_t=out.sigma_t, **extra,
+        rgb=comp.rgb,
+        rgb_static=comp.rgb_static,
+        depth=comp.depth,
+        opacity=comp.opacity,
+        weights=comp.weights,
+        z=z,
+        deltas=deltas,
+        beta=comp.beta,
+        sigma_t=out.sigma_t,
+        **extra,
     )
 
 
@@ -154,16 +179,27 @@ def render_rays(
     Shape: origins, dirs (N, 3); near, far scalar or (N,); cond (N, C) or None -> :class:`RenderOutput`.
     """
     near_n, far_n = _as_ray_tensor(near, origins), _as_ray_tensor(far, origins)
-    kw = dict(coarse_fn=coarse_fn, n_samples=n_samples, n_importance=n_importance, hierarchy=hierarchy,
-              perturb=perturb, generator=generator, last_delta=last_delta, beta_min=beta_min)
+    kw = dict(
+        coarse_fn=coarse_fn,
+        n_samples=n_samples,
+        n_importance=n_importance,
+        hierarchy=hierarchy,
+        perturb=perturb,
+        generator=generator,
+        last_delta=last_delta,
+        beta_min=beta_min,
+    )
     n = origins.shape[0]
     if chunk is None or chunk >= n:
         return _render_chunk(origins, dirs, near_n, far_n, field_fn, cond, **kw)
     parts = []
     for s in range(0, n, chunk):
         sl = slice(s, s + chunk)
-        parts.append(_render_chunk(origins[sl], dirs[sl], near_n[sl], far_n[sl], field_fn,
-                                   None if cond is None else cond[sl], **kw))
+        parts.append(
+            _render_chunk(
+                origins[sl], dirs[sl], near_n[sl], far_n[sl], field_fn, None if cond is None else cond[sl], **kw
+            )
+        )
     merged = {}
     for f in fields(RenderOutput):
         vals = [getattr(p, f.name) for p in parts]

@@ -52,10 +52,19 @@ class LoopState:
     history: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        return {"epoch": self.epoch, "batch": self.batch, "perm": self.perm, "best_val": self.best_val,
-                "best_epoch": self.best_epoch, "since_best": self.since_best, "rvs_epoch": self.rvs_epoch,
-                "steps": self.steps, "elapsed_s": self.elapsed_s, "render_s": self.render_s,
-                "history": self.history}
+        return {
+            "epoch": self.epoch,
+            "batch": self.batch,
+            "perm": self.perm,
+            "best_val": self.best_val,
+            "best_epoch": self.best_epoch,
+            "since_best": self.since_best,
+            "rvs_epoch": self.rvs_epoch,
+            "steps": self.steps,
+            "elapsed_s": self.elapsed_s,
+            "render_s": self.render_s,
+            "history": self.history,
+        }
 
     @staticmethod
     def from_dict(d: dict) -> LoopState:
@@ -71,8 +80,15 @@ def _jitter(images: Tensor, cfg: DfnetConfig, step: int, group: int, n: int, sha
     return exposure_jitter(images, gain[shard], power[shard])
 
 
-def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: Tensor,
-               cfg: DfnetConfig, ctx: DistContext | None = None, step: int = 0) -> dict[str, float]:
+def train_step(
+    model: DFNet,
+    opt: torch.optim.Optimizer,
+    data: TrainData,
+    idx: Tensor,
+    cfg: DfnetConfig,
+    ctx: DistContext | None = None,
+    step: int = 0,
+) -> dict[str, float]:
     """One Adam step of eq. 5 on the frames ``idx``: pose loss of real (+ rendered) images, the feature
     loss between real and rendered features, and the RVS pose loss. Returns the loss terms. ``step`` (the
     run's step count) seeds the exposure jitter.
@@ -93,9 +109,13 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
         if cfg.triplet != "none":
             out = model(x, cfg.levels)
             b = len(idx)
-            fl = feature_loss([all_gather_cat(f[:b], ctx) for f in out.features],
-                              [all_gather_cat(f[b:], ctx) for f in out.features], cfg.triplet,
-                              distance=cfg.triplet_distance, margin=cfg.triplet_margin)
+            fl = feature_loss(
+                [all_gather_cat(f[:b], ctx) for f in out.features],
+                [all_gather_cat(f[b:], ctx) for f in out.features],
+                cfg.triplet,
+                distance=cfg.triplet_distance,
+                margin=cfg.triplet_margin,
+            )
             terms["feature"] = fl.loss
             pred = out.pose
         else:
@@ -105,8 +125,11 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
     else:
         terms["pose"] = pose_loss(model.predict_pose(real), gt, cfg.pose_loss)
     if cfg.rvs:
-        terms["rvs"] = pose_loss(model.predict_pose(_jitter(data.rvs_images[idx], cfg, step, 1, n, shard)),
-                                 pose12_from_matrix(data.rvs_poses[idx]), cfg.pose_loss)
+        terms["rvs"] = pose_loss(
+            model.predict_pose(_jitter(data.rvs_images[idx], cfg, step, 1, n, shard)),
+            pose12_from_matrix(data.rvs_poses[idx]),
+            cfg.pose_loss,
+        )
     total = terms["pose"] + cfg.triplet_weight * terms.get("feature", 0.0) + cfg.rvs_weight * terms.get("rvs", 0.0)
     names = ["total", *terms]
     values = all_reduce_sum(torch.stack([total.detach(), *(v.detach() for v in terms.values())]), ctx)
@@ -124,7 +147,7 @@ def train_step(model: DFNet, opt: torch.optim.Optimizer, data: TrainData, idx: T
 def validate(model: DFNet, images: Tensor, poses: Tensor, batch: int = 32) -> dict[str, float]:
     """Pose MSE (the selection criterion, no SVD, as the official code) and median errors on held-out frames."""
     model.eval()
-    preds = torch.cat([model.predict_pose(images[i:i + batch]) for i in range(0, len(images), batch)])
+    preds = torch.cat([model.predict_pose(images[i : i + batch]) for i in range(0, len(images), batch)])
     gt = pose12_from_matrix(poses)
     median_t, median_r = error_medians(*pose_errors(preds, gt))
     return {"val_loss": float(pose_loss(preds, gt)), "val_median_t": median_t, "val_median_r": median_r}

@@ -20,8 +20,7 @@ from dfnet.errors import ConfigError
 
 
 class PoseRenderer(Protocol):
-    def render(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw: tuple[int, int], hist: Tensor) -> Tensor:
-        ...
+    def render(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw: tuple[int, int], hist: Tensor) -> Tensor: ...
 
 
 def carve_validation(n: int, fraction: float) -> tuple[np.ndarray, np.ndarray]:
@@ -43,9 +42,16 @@ def carve_validation(n: int, fraction: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @torch.no_grad()
-def render_views(renderer: PoseRenderer, world_from_cam_apr: Tensor, intrinsics: Tensor, hist: Tensor,
-                 input_hw: tuple[int, int], render_hw: tuple[int, int], batch: int = 8,
-                 progress=None) -> Tensor:
+def render_views(
+    renderer: PoseRenderer,
+    world_from_cam_apr: Tensor,
+    intrinsics: Tensor,
+    hist: Tensor,
+    input_hw: tuple[int, int],
+    render_hw: tuple[int, int],
+    batch: int = 8,
+    progress=None,
+) -> Tensor:
     """Render one view per pose at ``render_hw`` and upsample (bicubic, clamped to [0, 1]) to ``input_hw``.
 
     ``intrinsics`` are for ``input_hw``. Shape: (n, 3, 4), (n, 4), (n, K) -> (n, 3, H, W) on the poses' device.

@@ -83,13 +83,15 @@ def batch_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: Matc
     """Per-image matching loss of F's predictions on frames ``idx``. -> (b,)."""
     images = frames.images[idx]
     pose = predicted_pose(model, images)
-    rendered = render_for_matching(renderer.render, pose, frames.intrinsics[idx], frames.hw,
-                                   frames.histograms[idx], mc.render_scale, mc.clamp)
+    rendered = render_for_matching(
+        renderer.render, pose, frames.intrinsics[idx], frames.hw, frames.histograms[idx], mc.render_scale, mc.clamp
+    )
     return matching_loss(extractor, images, rendered, mc)
 
 
-def _distributed_loss_and_grads(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
-                                 params: list[Tensor], ctx: DistContext) -> tuple[Tensor, list[Tensor | None]]:
+def _distributed_loss_and_grads(
+    model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig, params: list[Tensor], ctx: DistContext
+) -> tuple[Tensor, list[Tensor | None]]:
     """The global batch's mean loss and its gradients, this rank computing its (possibly uneven or empty)
     part of ``idx``: per-rank sums over the global count, summed over ranks."""
     part = torch.tensor_split(idx, ctx.world_size)[ctx.rank]
@@ -103,13 +105,22 @@ def _distributed_loss_and_grads(model, extractor, renderer, frames: Frames, idx:
     flat = all_reduce_sum(torch.cat([loss.detach().reshape(1), used, *(g.reshape(-1) for g in grads)]), ctx)
     out, offset = [], 1 + len(params)
     for i, p in enumerate(params):  # a parameter no rank used keeps None (Adam skips it, as in one process)
-        out.append(flat[offset:offset + p.numel()].view_as(p) if flat[1 + i] > 0 else None)
+        out.append(flat[offset : offset + p.numel()].view_as(p) if flat[1 + i] > 0 else None)
         offset += p.numel()
     return flat[0], out
 
 
-def finetune_step(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig,
-                  opt: torch.optim.Optimizer, params: list[Tensor], ctx: DistContext | None = None) -> float | None:
+def finetune_step(
+    model,
+    extractor,
+    renderer,
+    frames: Frames,
+    idx: Tensor,
+    mc: MatchingConfig,
+    opt: torch.optim.Optimizer,
+    params: list[Tensor],
+    ctx: DistContext | None = None,
+) -> float | None:
     """One Adam step of F on the mean matching loss of frames ``idx``; None (no step) when non-finite.
 
     Gradients are taken for ``params`` only, so neither the renderer nor the extractor accumulates any.
@@ -143,8 +154,9 @@ def _check_resume(saved: dict, config: FinetuneConfig, out: Path) -> None:
     before = FinetuneConfig.from_dict(saved)
     diff = resume_changes(before, config)
     if diff:
-        raise ConfigError(f"{out}: cannot resume with changed options {diff} "
-                          f"(saved {[getattr(before, k) for k in diff]})")
+        raise ConfigError(
+            f"{out}: cannot resume with changed options {diff} (saved {[getattr(before, k) for k in diff]})"
+        )
 
 
 @dataclass
@@ -196,16 +208,18 @@ def _source_run(dfnet_run: Path, config: FinetuneConfig) -> tuple[DfnetRun | Fin
     """The run to fine-tune, and ``config`` with ``render_scale`` resolved from it when left None."""
     src = load_run(dfnet_run, "dfnet", "finetune")
     if config.render_scale is None:
-        scale = float(src.option("render_scale")) if isinstance(src, FinetuneRun) else (
-            src.render_hw[0] / src.input_hw[0])
+        scale = (
+            float(src.option("render_scale")) if isinstance(src, FinetuneRun) else (src.render_hw[0] / src.input_hw[0])
+        )
         config = dataclasses.replace(config, render_scale=scale)
     if config.split_rule is None:
         config = dataclasses.replace(config, split_rule=src.split_rule)
     return src, config
 
 
-def trainable_models(dfnet_run: str | Path, config: FinetuneConfig, device) -> tuple[nn.Module | None, nn.Module,
-                                                                                     list[Tensor]]:
+def trainable_models(
+    dfnet_run: str | Path, config: FinetuneConfig, device
+) -> tuple[nn.Module | None, nn.Module, list[Tensor]]:
     """What fine-tuning a DFNet run trains: the frozen feature extractor G (None for photometric matching),
     the model F (BatchNorm frozen, in train mode) and F's trainable parameters."""
     from dfnet.models.dfnet import load_dfnet
@@ -219,12 +233,21 @@ def trainable_models(dfnet_run: str | Path, config: FinetuneConfig, device) -> t
     return extractor, model, [p for p in model.parameters() if p.requires_grad]
 
 
-def _setup(src: DfnetRun | FinetuneRun, nerf_run: Path, unlabeled, out: Path, config: FinetuneConfig,
-           ctx: DistContext) -> Finetuning:
+def _setup(
+    src: DfnetRun | FinetuneRun, nerf_run: Path, unlabeled, out: Path, config: FinetuneConfig, ctx: DistContext
+) -> Finetuning:
     """The unlabeled frames, the models, optimiser and generator of a fresh run."""
     norm = Normalization.load(src.path / "normalization.json")
-    data = resolve_unlabeled(unlabeled, norm, src.input_hw, config.protocol, config.split_rule, config.paper_skip,
-                             config.holdout_every, config.max_holdout)
+    data = resolve_unlabeled(
+        unlabeled,
+        norm,
+        src.input_hw,
+        config.protocol,
+        config.split_rule,
+        config.paper_skip,
+        config.holdout_every,
+        config.max_holdout,
+    )
     from dfnet.models.nerfh import load_nerf
 
     renderer = load_nerf(nerf_run, ctx.device)
@@ -232,8 +255,21 @@ def _setup(src: DfnetRun | FinetuneRun, nerf_run: Path, unlabeled, out: Path, co
     extractor, model, params = trainable_models(src.path, config, ctx.device)
     opt = torch.optim.Adam(params, lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
-    return Finetuning(out, config, ctx, model, extractor, renderer, opt, params, gen, matching_config(config),
-                      data.train.to(ctx.device), data.holdout.to(ctx.device), data)
+    return Finetuning(
+        out,
+        config,
+        ctx,
+        model,
+        extractor,
+        renderer,
+        opt,
+        params,
+        gen,
+        matching_config(config),
+        data.train.to(ctx.device),
+        data.holdout.to(ctx.device),
+        data,
+    )
 
 
 def _restore(t: Finetuning) -> None:
@@ -248,9 +284,19 @@ def _restore(t: Finetuning) -> None:
 
 
 def _write_folder(t: Finetuning, src: DfnetRun | FinetuneRun, nerf_run: Path) -> None:
-    write_run(FinetuneRun(path=t.out, config=t.config.to_dict(), data=src.data, nerf=nerf_run.resolve(),
-                          dfnet_run=src.path.resolve(), source=src, protocol=t.config.protocol,
-                          unlabeled=t.unlabeled.describe(), input_hw=tuple(t.frames.hw)))
+    write_run(
+        FinetuneRun(
+            path=t.out,
+            config=t.config.to_dict(),
+            data=src.data,
+            nerf=nerf_run.resolve(),
+            dfnet_run=src.path.resolve(),
+            source=src,
+            protocol=t.config.protocol,
+            unlabeled=t.unlabeled.describe(),
+            input_hw=tuple(t.frames.hw),
+        )
+    )
     shutil.copyfile(src.path / "normalization.json", t.out / "normalization.json")
 
 
@@ -267,8 +313,10 @@ def _select(t: Finetuning, step: int) -> None:
     if val < st.best:
         st.best, st.best_step, st.stale = val, step, 0
         if t.ctx.is_main:
-            save_checkpoint(t.out / "model.pt", model_payload(t.model, stage="finetune", step=step,
-                                                              holdout_loss=val, protocol=t.config.protocol))
+            save_checkpoint(
+                t.out / "model.pt",
+                model_payload(t.model, stage="finetune", step=step, holdout_loss=val, protocol=t.config.protocol),
+            )
     else:
         st.stale += 1
     log.info("step %d: held-out matching loss %.5f (best %.5f at step %d)", step, val, st.best, st.best_step)
@@ -278,10 +326,16 @@ def _save_state(t: Finetuning) -> None:
     from dfnet.models.dfnet import model_payload
 
     if t.ctx.is_main:
-        save_checkpoint(t.out / "checkpoint.pt", {
-            "model": model_payload(t.model)["model"], "optimizer": t.opt.state_dict(), "generator": t.gen.get_state(),
-            "config": t.config.to_dict(), **asdict(t.state),
-        })
+        save_checkpoint(
+            t.out / "checkpoint.pt",
+            {
+                "model": model_payload(t.model)["model"],
+                "optimizer": t.opt.state_dict(),
+                "generator": t.gen.get_state(),
+                "config": t.config.to_dict(),
+                **asdict(t.state),
+            },
+        )
 
 
 def _patience_spent(t: Finetuning) -> bool:
@@ -299,7 +353,7 @@ def _next_batch(t: Finetuning, loop: Loop) -> Tensor | None:
             if _patience_spent(t) or loop.done(steps=st.step, epochs=st.epoch):
                 return None
         st.order = torch.randperm(n, generator=t.gen).tolist()
-    idx = torch.tensor(st.order[st.pos:st.pos + t.config.batch_size], device=t.ctx.device)
+    idx = torch.tensor(st.order[st.pos : st.pos + t.config.batch_size], device=t.ctx.device)
     st.pos += t.config.batch_size
     return idx
 
@@ -358,8 +412,14 @@ def finetune(
         _write_folder(t, src, nerf_run)
     if not resuming:
         _select(t, 0)
-    with Loop(budget, ctx, elapsed=t.state.elapsed, checkpoint_seconds=config.checkpoint_seconds,
-              progress=progress, desc="finetune") as loop:
+    with Loop(
+        budget,
+        ctx,
+        elapsed=t.state.elapsed,
+        checkpoint_seconds=config.checkpoint_seconds,
+        progress=progress,
+        desc="finetune",
+    ) as loop:
         while not loop.done(steps=t.state.step, epochs=t.state.epoch):
             idx = _next_batch(t, loop)
             if idx is None or _train_step(t, loop, idx):
@@ -375,14 +435,38 @@ def finetune(
 
 def _write_metrics(t: Finetuning, stop_requested: bool) -> None:
     c, st = t.config, t.state
-    atomic_write_json(t.out / "metrics.json", {
-        "stage": "finetune", "protocol": c.protocol, "matching": c.matching, "cosine": c.cosine,
-        "levels": list(c.levels), "steps": st.step, "epochs": st.epoch, "train_seconds": round(st.elapsed, 2),
-        "best_step": st.best_step, "best_holdout_loss": st.best,
-        "initial_holdout_loss": st.history[0]["holdout_loss"], "history": st.history,
-        "unlabeled": t.unlabeled.describe(), "stopped_early": stop_requested,
-    })
+    atomic_write_json(
+        t.out / "metrics.json",
+        {
+            "stage": "finetune",
+            "protocol": c.protocol,
+            "matching": c.matching,
+            "cosine": c.cosine,
+            "levels": list(c.levels),
+            "steps": st.step,
+            "epochs": st.epoch,
+            "train_seconds": round(st.elapsed, 2),
+            "best_step": st.best_step,
+            "best_holdout_loss": st.best,
+            "initial_holdout_loss": st.history[0]["holdout_loss"],
+            "history": st.history,
+            "unlabeled": t.unlabeled.describe(),
+            "stopped_early": stop_requested,
+        },
+    )
 
 
-__all__ = ["PRESETS", "FinetuneConfig", "FinetuneState", "batch_loss", "finetune", "finetune_step", "freeze",
-           "freeze_batchnorm", "holdout_loss", "matching_config", "predicted_pose", "trainable_models"]
+__all__ = [
+    "PRESETS",
+    "FinetuneConfig",
+    "FinetuneState",
+    "batch_loss",
+    "finetune",
+    "finetune_step",
+    "freeze",
+    "freeze_batchnorm",
+    "holdout_loss",
+    "matching_config",
+    "predicted_pose",
+    "trainable_models",
+]

@@ -90,8 +90,10 @@ def start_run(out: Path, resume: bool, force: bool, stage: str) -> bool:
             raise ConfigError(f"{out}: nothing to resume (no checkpoint.pt)")
         return True
     if ckpt.exists() and not force:
-        raise ConfigError(f"{out}: already holds a {stage} run; pass resume=True (--resume) to continue it, "
-                          "force=True (--force) to overwrite it, or choose another folder")
+        raise ConfigError(
+            f"{out}: already holds a {stage} run; pass resume=True (--resume) to continue it, "
+            "force=True (--force) to overwrite it, or choose another folder"
+        )
     if force:
         for name in STATE_FILES:
             (Path(out) / name).unlink(missing_ok=True)
@@ -103,8 +105,12 @@ def rng_state() -> dict[str, Any]:
     np_state = np.random.get_state()
     state = {
         "python": json.dumps(random.getstate()),
-        "numpy": {"keys": torch.from_numpy(np_state[1].astype(np.int64)), "pos": int(np_state[2]),
-                  "has_gauss": int(np_state[3]), "gauss": float(np_state[4])},
+        "numpy": {
+            "keys": torch.from_numpy(np_state[1].astype(np.int64)),
+            "pos": int(np_state[2]),
+            "has_gauss": int(np_state[3]),
+            "gauss": float(np_state[4]),
+        },
         "torch": torch.get_rng_state(),
     }
     if torch.cuda.is_available():
@@ -178,8 +184,9 @@ class Progress:
         if enabled:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=1000, desc=desc, dynamic_ncols=True,
-                             bar_format="{desc}: {percentage:3.0f}%|{bar}|{postfix}")
+            self._bar = tqdm(
+                total=1000, desc=desc, dynamic_ncols=True, bar_format="{desc}: {percentage:3.0f}%|{bar}|{postfix}"
+            )
         self._start: tuple[float, float] | None = None  # (monotonic time, fraction) when this process started
         self._fields: dict[str, str] = {}
         self._where = ""
@@ -226,8 +233,16 @@ class Loop:
     ``elapsed`` is the time already trained (from the checkpoint when resuming). Use as a context manager.
     """
 
-    def __init__(self, budget: Budget, ctx: DistContext, *, elapsed: float = 0.0, checkpoint_seconds: float,
-                 progress: bool, desc: str):
+    def __init__(
+        self,
+        budget: Budget,
+        ctx: DistContext,
+        *,
+        elapsed: float = 0.0,
+        checkpoint_seconds: float,
+        progress: bool,
+        desc: str,
+    ):
         self.budget, self.ctx = budget, ctx
         self._now = time.process_time if budget.clock == "process" else time.monotonic
         self._base = self.elapsed = float(elapsed)
@@ -260,8 +275,10 @@ class Loop:
         Returns the elapsed time."""
         elapsed = self.clock()
         if self.ctx.enabled:
-            self.elapsed = elapsed = float(all_reduce_sum(torch.tensor([elapsed], device=self.ctx.device),
-                                                          self.ctx)[0]) / self.ctx.world_size
+            self.elapsed = elapsed = (
+                float(all_reduce_sum(torch.tensor([elapsed], device=self.ctx.device), self.ctx)[0])
+                / self.ctx.world_size
+            )
             self.stop.requested = any_rank([self.stop.requested], self.ctx)[0]
         self.bar.update(steps, epochs, elapsed)
         return elapsed

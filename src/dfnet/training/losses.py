@@ -70,8 +70,9 @@ def map_distance(x: Tensor, y: Tensor, eps: float = 1e-8) -> Tensor:
     return torch.sqrt(((x - y) ** 2).sum(dim=2) + eps).mean(dim=(-2, -1))
 
 
-def triplet_margin(anchor: Tensor, positive: Tensor, negative: Tensor, *, distance: TripletDistance = "paper",
-                   margin: float = 1.0) -> Tensor:
+def triplet_margin(
+    anchor: Tensor, positive: Tensor, negative: Tensor, *, distance: TripletDistance = "paper", margin: float = 1.0
+) -> Tensor:
     """``mean max(0, d(a, p) - d(a, n) + margin)``. Shape: (L, B, C, H, W) x3 -> scalar."""
     if distance == "official":
         return F.triplet_margin_loss(anchor, positive, negative, margin=margin, p=2.0, eps=1e-6)
@@ -121,8 +122,14 @@ class FeatureLoss(NamedTuple):
     """Mined candidate (0-3), -1 for the plain triplet, -2 for MSE / none."""
 
 
-def feature_loss(real: Sequence[Tensor] | Tensor, syn: Sequence[Tensor] | Tensor, mode: TripletMode = "mining",
-                 *, distance: TripletDistance = "paper", margin: float = 1.0) -> FeatureLoss:
+def feature_loss(
+    real: Sequence[Tensor] | Tensor,
+    syn: Sequence[Tensor] | Tensor,
+    mode: TripletMode = "mining",
+    *,
+    distance: TripletDistance = "paper",
+    margin: float = 1.0,
+) -> FeatureLoss:
     """The feature term of eq. 5 between real and rendered feature maps of the same poses.
 
     ``mining``: eq. 4-5; ``plain``: eq. 3; ``mse``: the collapse-prone ablation of fig. 6a (MSE between real

@@ -37,9 +37,15 @@ class UnlabeledSet:
     """Subsampling applied to the split (1 under 'clean')."""
 
     def describe(self) -> dict:
-        return {"data": self.data, "split": self.split, "protocol": self.protocol, "skip": self.skip,
-                "n_train": len(self.train), "n_holdout": len(self.holdout),
-                "holdout_names": list(self.holdout.names)}
+        return {
+            "data": self.data,
+            "split": self.split,
+            "protocol": self.protocol,
+            "skip": self.skip,
+            "n_train": len(self.train),
+            "n_holdout": len(self.holdout),
+            "holdout_names": list(self.holdout.names),
+        }
 
 
 def parse_data_split(text: str | Path) -> tuple[Path, str | None]:
@@ -111,20 +117,28 @@ def resolve_unlabeled(
         split = split or "unlabeled"
         skip = 1
         if split == EVAL_SPLIT:
-            raise ConfigError(f"{unlabeled}: the clean protocol never trains on the evaluated split "
-                              f"{EVAL_SPLIT!r}; use --protocol paper for the paper's transductive setting")
+            raise ConfigError(
+                f"{unlabeled}: the clean protocol never trains on the evaluated split "
+                f"{EVAL_SPLIT!r}; use --protocol paper for the paper's transductive setting"
+            )
     else:
         raise ConfigError(f"unknown protocol {protocol!r}; expected 'clean' or 'paper'")
     if split not in scene.splits:
         raise DataError(path, f"no split {split!r} for the unlabeled frames; this scene has {sorted(scene.splits)}")
     indices = subsample_per_sequence(scene, np.asarray(scene.split(split)), skip)
     if len(indices) < 2:
-        raise DataError(path, f"split {split!r} has {len(indices)} frame(s) after subsampling by {skip}; "
-                              "need at least 2 (one to train on, one held out)")
+        raise DataError(
+            path,
+            f"split {split!r} has {len(indices)} frame(s) after subsampling by {skip}; "
+            "need at least 2 (one to train on, one held out)",
+        )
     hold = holdout_positions(len(indices), holdout_every, max_holdout)
     train_idx = np.delete(indices, hold)
     return UnlabeledSet(
         train=split_frames(scene, train_idx, "dm-train", hw),
         holdout=split_frames(scene, indices[hold], "dm-holdout", hw),
-        data=str(path), split=split, protocol=protocol, skip=skip,
+        data=str(path),
+        split=split,
+        protocol=protocol,
+        skip=skip,
     )

@@ -32,8 +32,9 @@ def _lines(text: str) -> list[tuple[int, str]]:
 
 def _camera(path: Path, models: dict, model, cam_id, width, height, params, where: dict) -> dict:
     if model not in models:
-        raise DataError(path, f"camera {cam_id}: unsupported model {model!r}; expected one of {sorted(models)}",
-                        **where)
+        raise DataError(
+            path, f"camera {cam_id}: unsupported model {model!r}; expected one of {sorted(models)}", **where
+        )
     _, n_fp, n_d = models[model]
     if len(params) != n_fp + n_d:
         raise DataError(path, f"camera {cam_id}: {model} needs {n_fp + n_d} parameters, found {len(params)}", **where)
@@ -41,15 +42,15 @@ def _camera(path: Path, models: dict, model, cam_id, width, height, params, wher
     if not np.all(np.isfinite(p)) or p[0] <= 0 or (model in ("PINHOLE", "OPENCV") and p[1] <= 0):
         raise DataError(path, f"camera {cam_id}: focal lengths must be finite and positive, found {p[:2]}", **where)
     if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE):
-        raise DataError(path, f"camera {cam_id}: width and height must be in 1..{MAX_SIDE}, found {width}x{height}",
-                        **where)
+        raise DataError(
+            path, f"camera {cam_id}: width and height must be in 1..{MAX_SIDE}, found {width}x{height}", **where
+        )
     return {"model": model, "width": int(width), "height": int(height), "params": p}
 
 
 def _image(path: Path, image_id, q, t, cam_id, name, cameras: dict, where: dict) -> dict:
     if cam_id not in cameras:
-        raise DataError(path, f"image {image_id} ({name}) uses camera {cam_id}, which cameras does not define",
-                        **where)
+        raise DataError(path, f"image {image_id} ({name}) uses camera {cam_id}, which cameras does not define", **where)
     if not name:
         raise DataError(path, f"image {image_id}: empty image name", **where)
     if not np.all(np.isfinite(t)):
@@ -154,8 +155,11 @@ def read_binary_model(mdir: Path, models: dict) -> tuple[dict, list, np.ndarray 
         start = r.pos
         cid, mid, w, h = r.take("<iiQQ")
         if mid not in by_id:
-            raise DataError(r.path, f"camera {cid} at byte {start}: unsupported model id {mid}; expected one of "
-                            f"{ {k: v[0] for k, v in by_id.items()} }")
+            raise DataError(
+                r.path,
+                f"camera {cid} at byte {start}: unsupported model id {mid}; expected one of "
+                f"{ {k: v[0] for k, v in by_id.items()} }",
+            )
         name, n = by_id[mid]
         cameras[cid] = _camera(r.path, models, name, cid, w, h, r.take(f"<{n}d"), {})
     r.done()

@@ -80,6 +80,12 @@ def parse(root: Path, *, intrinsics=None, trainskip: int = 1, testskip: int = 1,
                 f = DEFAULT_FOCAL_AT_480 * hw[0] / 480.0
                 ks.append((f, f, hw[1] / 2, hw[0] / 2))
     return scene_from_lists(
-        root, NAME, names, poses, ks, hws, splits,
+        root,
+        NAME,
+        names,
+        poses,
+        ks,
+        hws,
+        splits,
         sequence=tuple(n.split("/")[-1].split("_")[0] if "_" in n.split("/")[-1] else "" for n in names),
     )

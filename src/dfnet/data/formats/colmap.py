@@ -79,7 +79,13 @@ def parse(root: Path, *, intrinsics=None, trainskip: int = 1, testskip: int = 1,
     distortion = np.asarray([np.pad(d, (0, width - len(d))) for d in dist]).reshape(len(dist), width) if width else None
     model = model_names.pop() if len(model_names) == 1 else ("MIXED" if model_names else "PINHOLE")
     return scene_from_lists(
-        root, NAME, names, poses, ks, hws, {},
+        root,
+        NAME,
+        names,
+        poses,
+        ks,
+        hws,
+        {},
         camera_model=model,
         distortion=distortion,
         points=points,

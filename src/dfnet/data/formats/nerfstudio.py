@@ -134,18 +134,29 @@ def parse(root: Path, *, intrinsics=None, trainskip: int = 1, testskip: int = 1,
     missing = [(p, i, f) for p, i, f in frames if not f["image"].is_file()]
     if missing and not skip_missing:
         shown = ", ".join(f["file_path"] for _, _, f in missing[:20]) + (" ..." if len(missing) > 20 else "")
-        raise DataError(missing[0][0], f"{len(missing)} of {len(frames)} frames name missing images: {shown} "
-                        "(pass skip_missing / --skip-missing to load the others)")
+        raise DataError(
+            missing[0][0],
+            f"{len(missing)} of {len(frames)} frames name missing images: {shown} "
+            "(pass skip_missing / --skip-missing to load the others)",
+        )
     if missing:
-        log.warning("%s: %d of %d frames name missing images; skipping them: %s", missing[0][0], len(missing),
-                    len(frames), ", ".join(f["file_path"] for _, _, f in missing))
+        log.warning(
+            "%s: %d of %d frames name missing images; skipping them: %s",
+            missing[0][0],
+            len(missing),
+            len(frames),
+            ", ".join(f["file_path"] for _, _, f in missing),
+        )
     keep = [k for k, (_, _, f) in enumerate(frames) if f["image"].is_file()]
     names, poses, ks, hws, dist = [], [], [], [], []
     for k in keep:
         path, i, f = frames[k]
         kk, hw = _intrinsics(path, f, f"frame {i} ({f['file_path']})")
-        names.append(f["image"].resolve().relative_to(root.resolve()).as_posix()
-                     if f["image"].resolve().is_relative_to(root.resolve()) else str(f["image"]))
+        names.append(
+            f["image"].resolve().relative_to(root.resolve()).as_posix()
+            if f["image"].resolve().is_relative_to(root.resolve())
+            else str(f["image"])
+        )
         poses.append(f["pose"])
         ks.append(intrinsics if intrinsics is not None else kk)
         hws.append(hw)
@@ -162,12 +173,19 @@ def parse(root: Path, *, intrinsics=None, trainskip: int = 1, testskip: int = 1,
         for s, lst in lists.items():
             if isinstance(lst, list):
                 splits[s] = np.asarray([by_fp[x] for x in lst if x in by_fp], dtype=np.int64)[
-                    :: trainskip if s == "train" else testskip]
+                    :: trainskip if s == "train" else testskip
+                ]
     d = np.asarray(dist, dtype=np.float64).reshape(-1, 5)
     has_k3 = bool(np.any(d[:, 4] != 0))
     has_dist = bool(np.any(d != 0))
     return scene_from_lists(
-        root, NAME, names, poses, ks, hws, splits,
+        root,
+        NAME,
+        names,
+        poses,
+        ks,
+        hws,
+        splits,
         camera_model=("FULL_OPENCV" if has_k3 else "OPENCV") if has_dist else "PINHOLE",
         distortion=(d if has_k3 else d[:, :4]) if has_dist else None,
     )

@@ -96,8 +96,9 @@ def read_intrinsics_file(path: Path) -> tuple[float, float, float, float]:
 
 def _find_seq_dir(root: Path, number: int, split_file: Path, line: int, dirs: dict[int, Path]) -> Path:
     if number not in dirs:
-        raise DataError(split_file, f"names sequence{number} but there is no folder {root / f'seq-{number:02d}'}",
-                        line=line)
+        raise DataError(
+            split_file, f"names sequence{number} but there is no folder {root / f'seq-{number:02d}'}", line=line
+        )
     return dirs[number]
 
 

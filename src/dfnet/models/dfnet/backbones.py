@@ -61,8 +61,14 @@ def _scaled(c: int, width_mult: float) -> int:
 class Backbone(nn.Module):
     """A convolutional trunk (``self.features``, an ``nn.Sequential``) with three tap indices."""
 
-    def __init__(self, features: nn.Sequential, taps: tuple[int, int, int], tap_channels: tuple[int, int, int],
-                 last_channels: int, clone_taps: bool):
+    def __init__(
+        self,
+        features: nn.Sequential,
+        taps: tuple[int, int, int],
+        tap_channels: tuple[int, int, int],
+        last_channels: int,
+        clone_taps: bool,
+    ):
         super().__init__()
         self.features = features
         self.taps = taps
@@ -70,8 +76,9 @@ class Backbone(nn.Module):
         self.last_channels = last_channels
         self.clone_taps = clone_taps
 
-    def forward(self, x: Tensor, levels: tuple[int, ...] = (0, 1, 2), run_to_end: bool = True
-                ) -> tuple[dict[int, Tensor], Tensor | None]:
+    def forward(
+        self, x: Tensor, levels: tuple[int, ...] = (0, 1, 2), run_to_end: bool = True
+    ) -> tuple[dict[int, Tensor], Tensor | None]:
         """Run the trunk; return ``{level: tap}`` for the requested levels and the last block output.
 
         With ``run_to_end=False`` the trunk stops after the deepest requested tap and ``last`` is None.
@@ -104,15 +111,22 @@ def efficientnet_b0_backbone(width_mult: float = 1.0) -> Backbone:
     """torchvision's EfficientNet-B0 ``features`` (width scaled via torchvision's ``MBConvConfig``)."""
     conf = [
         tv_efficientnet.MBConvConfig(e, k, s, i, o, n, width_mult=width_mult, depth_mult=1.0)
-        for e, k, s, i, o, n in [(1, 3, 1, 32, 16, 1), (6, 3, 2, 16, 24, 2), (6, 5, 2, 24, 40, 2),
-                                 (6, 3, 2, 40, 80, 3), (6, 5, 1, 80, 112, 3), (6, 5, 2, 112, 192, 4),
-                                 (6, 3, 1, 192, 320, 1)]
+        for e, k, s, i, o, n in [
+            (1, 3, 1, 32, 16, 1),
+            (6, 3, 2, 16, 24, 2),
+            (6, 5, 2, 24, 40, 2),
+            (6, 3, 2, 40, 80, 3),
+            (6, 5, 1, 80, 112, 3),
+            (6, 5, 2, 112, 192, 4),
+            (6, 3, 1, 192, 320, 1),
+        ]
     ]
     net = tv_efficientnet.EfficientNet(conf, dropout=0.2)
     stage_out = [conf[0].input_channels] + [c.out_channels for c in conf] + [4 * conf[-1].out_channels]
     taps = EFFICIENTNET_B0_TAPS
-    return Backbone(net.features, taps, (stage_out[taps[0]], stage_out[taps[1]], stage_out[taps[2]]),
-                    stage_out[8], clone_taps=False)
+    return Backbone(
+        net.features, taps, (stage_out[taps[0]], stage_out[taps[1]], stage_out[taps[2]]), stage_out[8], clone_taps=False
+    )
 
 
 def build_backbone(name: BackboneName, width_mult: float = 1.0) -> Backbone:

@@ -41,8 +41,12 @@ class DFNetArch:
 
     @staticmethod
     def from_dict(d: dict) -> DFNetArch:
-        return DFNetArch(backbone=d["backbone"], width_mult=float(d["width_mult"]),
-                         adapt_channels=int(d["adapt_channels"]), feature_channels=int(d["feature_channels"]))
+        return DFNetArch(
+            backbone=d["backbone"],
+            width_mult=float(d["width_mult"]),
+            adapt_channels=int(d["adapt_channels"]),
+            feature_channels=int(d["feature_channels"]),
+        )
 
 
 class DFNetOutput(NamedTuple):
@@ -88,8 +92,7 @@ class DFNet(nn.Module):
 
     def _features(self, taps: dict[int, Tensor], levels: tuple[int, ...], hw: tuple[int, int]) -> tuple[Tensor, ...]:
         return tuple(
-            F.interpolate(self.adapt[lvl](taps[lvl]), size=hw, mode="bilinear", align_corners=True)
-            for lvl in levels
+            F.interpolate(self.adapt[lvl](taps[lvl]), size=hw, mode="bilinear", align_corners=True) for lvl in levels
         )
 
     def _pose(self, last: Tensor) -> Tensor:

@@ -63,7 +63,7 @@ def imagenet_state_dict(backbone: str) -> dict[str, Any]:
 
 
 def _load_backbone_features(model: DFNet, state: dict[str, Any], source: str) -> None:
-    feats = {k[len("features."):]: v for k, v in state.items() if k.startswith("features.")}
+    feats = {k[len("features.") :]: v for k, v in state.items() if k.startswith("features.")}
     own = model.backbone.features.state_dict()
     missing = sorted(set(own) - set(feats))
     bad_shape = [k for k in own if k in feats and tuple(feats[k].shape) != tuple(own[k].shape)]

@@ -66,8 +66,16 @@ def histogram_statistics(hist: Tensor) -> Tensor:
 _LUMA = (0.299, 0.587, 0.114)
 
 
-def match_exposure(images: Tensor, target_hist: Tensor, *, log_gain_range: float = 2.5,
-                   log_gamma_range: float = 0.7, levels: int = 4, n: int = 11, gamma_prior: float = 0.02) -> Tensor:
+def match_exposure(
+    images: Tensor,
+    target_hist: Tensor,
+    *,
+    log_gain_range: float = 2.5,
+    log_gamma_range: float = 0.7,
+    levels: int = 4,
+    n: int = 11,
+    gamma_prior: float = 0.02,
+) -> Tensor:
     """Gain and gamma (logs) per image such that ``exp(g) * luma ** exp(k)`` has the luma histogram closest
     to ``target_hist`` (L1 distance between cumulative histograms, plus ``gamma_prior * |k|`` to break the
     gain/gamma ambiguity of a 10-bin histogram towards no gamma change), by a coarse-to-fine grid search

@@ -15,8 +15,9 @@ from dfnet.models.nerfh.appearance import Appearance
 from dfnet.rendering import FieldFn, RenderOutput, render_rays
 
 
-def nerfw_loss(out: RenderOutput, target: Tensor, *, coarse_weight: float = 0.5,
-               lambda_u: float = 0.01) -> tuple[Tensor, dict[str, Tensor]]:
+def nerfw_loss(
+    out: RenderOutput, target: Tensor, *, coarse_weight: float = 0.5, lambda_u: float = 0.01
+) -> tuple[Tensor, dict[str, Tensor]]:
     """The official NeRF-H loss (``NerfWLoss``): the sum of
 
     - ``coarse_weight * mean((rgb_coarse - gt)^2)`` when there is a coarse colour,
@@ -88,9 +89,21 @@ class RadianceField(nn.Module):
         cond = torch.cat([codes.static, codes.transient], dim=-1)
         fine_fn, coarse_fn = self.field_fns(coarse_rgb=perturb)
         out = render_rays(
-            origins, dirs, near, far, fine_fn, cond=cond, coarse_fn=coarse_fn, n_samples=self.n_samples,
-            n_importance=self.n_importance, hierarchy=self.hierarchy, perturb=perturb, generator=generator,
-            chunk=chunk, last_delta=self.last_delta, beta_min=self.beta_min,
+            origins,
+            dirs,
+            near,
+            far,
+            fine_fn,
+            cond=cond,
+            coarse_fn=coarse_fn,
+            n_samples=self.n_samples,
+            n_importance=self.n_importance,
+            hierarchy=self.hierarchy,
+            perturb=perturb,
+            generator=generator,
+            chunk=chunk,
+            last_delta=self.last_delta,
+            beta_min=self.beta_min,
         )
         if codes.exposure is None:
             return out

@@ -88,14 +88,21 @@ class GridField(RadianceField):
         r = config.proposal_resolution
         self.proposal = nn.Parameter(torch.zeros(1, r, r, r))
         n_feat = c * len(config.resolutions)
-        self.density_net = nn.Sequential(nn.Linear(n_feat, config.hidden), nn.ReLU(),
-                                         nn.Linear(config.hidden, 1 + config.geo_dim))
+        self.density_net = nn.Sequential(
+            nn.Linear(n_feat, config.hidden), nn.ReLU(), nn.Linear(config.hidden, 1 + config.geo_dim)
+        )
         self.dir_dim = positional_encoding_dim(3, 2) if config.view_dirs else 0
-        self.color_net = nn.Sequential(nn.Linear(config.geo_dim + self.dir_dim + appearance.static_dim, config.hidden),
-                                       nn.ReLU(), nn.Linear(config.hidden, 3))
+        self.color_net = nn.Sequential(
+            nn.Linear(config.geo_dim + self.dir_dim + appearance.static_dim, config.hidden),
+            nn.ReLU(),
+            nn.Linear(config.hidden, 3),
+        )
         if config.transient:
-            self.transient_net = nn.Sequential(nn.Linear(config.geo_dim + appearance.transient_dim, config.hidden),
-                                               nn.ReLU(), nn.Linear(config.hidden, 5))
+            self.transient_net = nn.Sequential(
+                nn.Linear(config.geo_dim + appearance.transient_dim, config.hidden),
+                nn.ReLU(),
+                nn.Linear(config.hidden, 5),
+            )
 
     def _unit(self, points: Tensor) -> tuple[Tensor, Tensor]:
         lo, hi = self.aabb[0].to(points.dtype), self.aabb[1].to(points.dtype)
@@ -151,8 +158,9 @@ class GridField(RadianceField):
         """NeRF-W loss + interlevel + distortion + total variation (weights in :class:`GridFieldConfig`)."""
         cfg = self.config
         loss, terms = nerfw_loss(out, target)
-        terms["interlevel"] = cfg.interlevel_weight * interlevel_loss(out.edges, out.weights, out.coarse_edges,
-                                                                      out.coarse_weights)
+        terms["interlevel"] = cfg.interlevel_weight * interlevel_loss(
+            out.edges, out.weights, out.coarse_edges, out.coarse_weights
+        )
         terms["distortion"] = cfg.distortion_weight * distortion_loss(out.edges, out.weights)
         tv = sum(total_variation(p, 2) for p in self.planes)
         terms["tv"] = cfg.tv_weight * tv

@@ -24,8 +24,18 @@ XYZ_FREQS, DIR_FREQS = 10, 4
 class NerfW(nn.Module):
     """One NeRF-W MLP (``coarse``: static only; ``fine``: with appearance and transient inputs)."""
 
-    def __init__(self, *, depth: int = 8, width: int = 128, skips: tuple[int, ...] = (4,), in_a: int = 0,
-                 in_t: int = 0, transient: bool = False, transient_width: int = 64, transient_depth: int = 4):
+    def __init__(
+        self,
+        *,
+        depth: int = 8,
+        width: int = 128,
+        skips: tuple[int, ...] = (4,),
+        in_a: int = 0,
+        in_t: int = 0,
+        transient: bool = False,
+        transient_width: int = 64,
+        transient_depth: int = 4,
+    ):
         super().__init__()
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(0)
@@ -52,8 +62,9 @@ class NerfW(nn.Module):
                 self.transient_rgb = nn.Linear(transient_width, 3)
                 self.transient_beta = nn.Linear(transient_width, 1)
 
-    def forward(self, xyz_emb: Tensor, dir_emb: Tensor | None, a: Tensor | None, t: Tensor | None,
-                sigma_only: bool = False) -> dict[str, Tensor]:
+    def forward(
+        self, xyz_emb: Tensor, dir_emb: Tensor | None, a: Tensor | None, t: Tensor | None, sigma_only: bool = False
+    ) -> dict[str, Tensor]:
         """Shape: xyz_emb (P, 63), dir_emb (P, 27), a (P, Ca), t (P, Ct) -> dict of (P,) / (P, 3) outputs."""
         h = xyz_emb
         for i, layer in enumerate(self.xyz_layers):
@@ -80,8 +91,15 @@ class MlpField(RadianceField):
 
     hierarchy = "nerf"
 
-    def __init__(self, appearance: Appearance, *, width: int = 128, n_samples: int = 64, n_importance: int = 64,
-                 netchunk: int = 65536):
+    def __init__(
+        self,
+        appearance: Appearance,
+        *,
+        width: int = 128,
+        n_samples: int = 64,
+        n_importance: int = 64,
+        netchunk: int = 65536,
+    ):
         super().__init__(appearance)
         self.n_samples, self.n_importance, self.netchunk = n_samples, n_importance, netchunk
         self.coarse = NerfW(width=width)
@@ -97,14 +115,20 @@ class MlpField(RadianceField):
         parts = []
         for i in range(0, n * s, self.netchunk):
             sl = slice(i, i + self.netchunk)
-            parts.append(net(xyz[sl], dirs[sl], None if a is None else a[sl], None if t is None else t[sl],
-                             sigma_only=sigma_only))
+            parts.append(
+                net(
+                    xyz[sl], dirs[sl], None if a is None else a[sl], None if t is None else t[sl], sigma_only=sigma_only
+                )
+            )
         o = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
         shape = lambda v: v.reshape(n, s, *v.shape[1:])  # noqa: E731
-        return FieldOutput(sigma=shape(o["sigma"]), rgb=shape(o["rgb"]) if "rgb" in o else None,
-                           sigma_t=shape(o["sigma_t"]) if "sigma_t" in o else None,
-                           rgb_t=shape(o["rgb_t"]) if "rgb_t" in o else None,
-                           beta=shape(o["beta"]) if "beta" in o else None)
+        return FieldOutput(
+            sigma=shape(o["sigma"]),
+            rgb=shape(o["rgb"]) if "rgb" in o else None,
+            sigma_t=shape(o["sigma_t"]) if "sigma_t" in o else None,
+            rgb_t=shape(o["rgb_t"]) if "rgb_t" in o else None,
+            beta=shape(o["beta"]) if "beta" in o else None,
+        )
 
     def field_fns(self, coarse_rgb: bool):
         def fine(points, viewdirs, cond):

@@ -22,8 +22,9 @@ def outer_measure(edges: Tensor, coarse_edges: Tensor, coarse_weights: Tensor) -
     return cum.gather(-1, hi) - cum.gather(-1, lo)
 
 
-def interlevel_loss(edges: Tensor, weights: Tensor, coarse_edges: Tensor, coarse_weights: Tensor,
-                    eps: float = 1e-7) -> Tensor:
+def interlevel_loss(
+    edges: Tensor, weights: Tensor, coarse_edges: Tensor, coarse_weights: Tensor, eps: float = 1e-7
+) -> Tensor:
     """Proposal loss: the proposal weights must bound the (detached) fine weights from above.
 
     ``mean over rays of sum_i max(0, w_i - bound_i)^2 / (w_i + eps)``. Only the proposal gets gradients.

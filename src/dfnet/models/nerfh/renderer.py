@@ -31,8 +31,12 @@ FieldKind = Literal["grid", "mlp"]
 def build_field(spec: dict[str, Any]) -> RadianceField:
     """A fresh field from its spec: ``field`` ('grid' | 'mlp'), ``appearance``, ``mapping``, ``n_bins``,
     ``n_frames``, and for the grid ``aabb`` ((2, 3) NeRF-frame box) and ``grid`` (GridFieldConfig fields)."""
-    app = Appearance(spec["appearance"], spec.get("mapping", "lookup"), n_bins=int(spec.get("n_bins", 10)),
-                     n_frames=int(spec.get("n_frames", 0)))
+    app = Appearance(
+        spec["appearance"],
+        spec.get("mapping", "lookup"),
+        n_bins=int(spec.get("n_bins", 10)),
+        n_frames=int(spec.get("n_frames", 0)),
+    )
     if spec["field"] == "mlp":
         return MlpField(app, width=int(spec.get("width", 128)))
     if spec["field"] == "grid":
@@ -46,8 +50,9 @@ def build_field(spec: dict[str, Any]) -> RadianceField:
 class NerfRenderer:
     """A trained field plus its frame normalisation (see the module docstring)."""
 
-    def __init__(self, field: RadianceField, normalization: Normalization, *, chunk: int = 16384,
-                 transient_at_test: bool = True):
+    def __init__(
+        self, field: RadianceField, normalization: Normalization, *, chunk: int = 16384, transient_at_test: bool = True
+    ):
         self.field = field
         self.normalization = normalization
         self.chunk = chunk
@@ -58,8 +63,9 @@ class NerfRenderer:
     def device(self) -> torch.device:
         return next(self.field.parameters()).device
 
-    def render_rays_nerf(self, world_from_cam_nerf: Tensor, intrinsics: Tensor, hw: tuple[int, int],
-                         hist: Tensor) -> RenderOutput:
+    def render_rays_nerf(
+        self, world_from_cam_nerf: Tensor, intrinsics: Tensor, hw: tuple[int, int], hist: Tensor
+    ) -> RenderOutput:
         """Render every pixel of B cameras given in the NeRF frame; results flattened to (B * H * W) rays."""
         h, w = int(hw[0]), int(hw[1])
         px = pixel_grid(h, w, device=world_from_cam_nerf.device, dtype=world_from_cam_nerf.dtype)
@@ -67,8 +73,16 @@ class NerfRenderer:
         b = world_from_cam_nerf.shape[0]
         hist_rays = hist.to(world_from_cam_nerf.dtype)[:, None, :].expand(b, h * w, -1).reshape(b * h * w, -1)
         norm = self.normalization
-        return self.field.render(o.reshape(-1, 3), d.reshape(-1, 3), hist_rays, None, near=norm.near, far=norm.far,
-                                 perturb=False, chunk=self.chunk)
+        return self.field.render(
+            o.reshape(-1, 3),
+            d.reshape(-1, 3),
+            hist_rays,
+            None,
+            near=norm.near,
+            far=norm.far,
+            perturb=False,
+            chunk=self.chunk,
+        )
 
     def render(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw: tuple[int, int], hist: Tensor) -> Tensor:
         """Images of B cameras. Shape: (B, 3, 4) APR poses, (B, 4) intrinsics at ``hw``, (B, K) histograms
@@ -82,14 +96,14 @@ class NerfRenderer:
         img = rgb.reshape(b, int(h), int(w), 3).permute(0, 3, 1, 2)
         if self.field.appearance.needs_matching:
             params = match_exposure(img, hist.to(img.dtype))  # a constant: gradients flow through the render
-            img = apply_exposure(img.permute(0, 2, 3, 1).reshape(-1, 3),
-                                 params.repeat_interleave(int(h) * int(w), 0)).reshape(b, int(h), int(w), 3)
+            img = apply_exposure(
+                img.permute(0, 2, 3, 1).reshape(-1, 3), params.repeat_interleave(int(h) * int(w), 0)
+            ).reshape(b, int(h), int(w), 3)
             img = img.permute(0, 3, 1, 2)
         return img
 
     @torch.no_grad()
-    def median_depth(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw: tuple[int, int],
-                     hist: Tensor) -> Tensor:
+    def median_depth(self, world_from_cam_apr: Tensor, intrinsics: Tensor, hw: tuple[int, int], hist: Tensor) -> Tensor:
         """Median rendered depth along the optical axis of each camera, in APR-frame units (metres).
         Shape: (B, 3, 4), (B, 4) at ``hw``, (B, K) -> (B,)."""
         out = self.render_rays_nerf(self.normalization.nerf_from_apr(world_from_cam_apr), intrinsics, hw, hist)
@@ -116,5 +130,8 @@ def load_nerf(run: str | Path, device: str | torch.device = "cpu") -> NerfRender
     if not norm_path.is_file():
         raise CheckpointError(f"{run}: no normalization.json")
     field.to(device).eval().requires_grad_(False)
-    return NerfRenderer(field, Normalization.load(norm_path),
-                        transient_at_test=bool(payload["field_spec"].get("transient_at_test", True)))
+    return NerfRenderer(
+        field,
+        Normalization.load(norm_path),
+        transient_at_test=bool(payload["field_spec"].get("transient_at_test", True)),
+    )
