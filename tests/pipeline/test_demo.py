@@ -41,7 +41,13 @@ def test_quick_demo_runs_every_stage_and_resumes(quick_demo, capsys):
     assert code == 0
     state = json.loads((out / "state.json").read_text())
     assert [k for k, v in state.items() if v["status"] == "done"] == [
-        "scene", "nerf", "apr", "dfnet_dm", "eval", "report"]
+        "scene",
+        "nerf",
+        "apr",
+        "dfnet_dm",
+        "eval",
+        "report",
+    ]
     evals = state["eval"]["result"]
     assert set(evals) == {"baseline", "dfnet", "dfnet+refine2", "dfnet_dm", "dfnet_dm+refine2"}
     for m in evals.values():

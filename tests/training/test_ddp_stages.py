@@ -1,7 +1,8 @@
 """2-process (torchrun, gloo, CPU) stage training equals 1-process training at the same global batch.
 
-One ``_stage_runner.py`` process and one ``torchrun --nproc_per_node=2`` run the chain NeRF-H -> DFNet ->
-DFNet_dm at the same time (one thread each, deterministic algorithms); each test compares one stage.
+One ``_stage_runner.py`` process and one ``torchrun --nproc_per_node=2`` run the chain NeRF-H -> DFNet at the
+same time (one thread each, deterministic algorithms), then both fine-tune the 1-process DFNet run (DFNet_dm);
+each test compares one stage.
 """
 
 import json
@@ -71,13 +72,19 @@ def _chain(scene: Path, root: Path, two: bool) -> list[dict]:
             "sgd": True,
             "config": {"checkpoint_every_s": 1e9, "lr": 0.05, "batch_size": 4, "val_fraction": 0.25, "epochs": 3},
         },
-        # DFNet_dm: 4 unlabeled frames, 1 held out, 3 trained at batch 2, so each epoch ends with a 1-image
-        # batch that one rank computes alone (per-rank loss sums over the global count, summed over ranks)
+    ]
+
+
+def _finetune(scene: Path, source: Path, root: Path) -> list[dict]:
+    """DFNet_dm of the DFNet and NeRF-H runs in ``source``: 4 unlabeled frames, 1 held out, 3 trained at batch
+    2, so each epoch ends with a 1-image batch that one rank computes alone (per-rank loss sums over the global
+    count, summed over ranks). Both process counts fine-tune the same runs, so only the fine-tuning differs."""
+    return [
         {
             "stage": "finetune",
             "scene": f"{scene}:unlabeled",
-            "nerf": str(nerf),
-            "dfnet": str(dfnet),
+            "nerf": str(source / "nerf"),
+            "dfnet": str(source / "dfnet"),
             "out": str(root / "dm"),
             "sgd": True,
             "config": {"batch_size": 2, "epochs": 2, "lr": 1e-2, "checkpoint_seconds": 1e9},
@@ -91,6 +98,7 @@ def runs(tmp_path_factory):
     scene = make_scene(tmp / "room", height=24, width=32, n_train=8, n_test=4, n_unlabeled=4, device="cpu")
     one, two = tmp / "one", tmp / "two"
     run_stages((_chain(scene, one, False), 1), (_chain(scene, two, True), 2), tmp=tmp)
+    run_stages((_finetune(scene, one, one), 1), (_finetune(scene, one, two), 2), tmp=tmp)
     return one, two
 
 
@@ -118,14 +126,14 @@ def test_dfnet_two_processes_match_one(runs):
 
 
 def test_finetune_two_processes_match_one(runs):
-    """Each chain fine-tunes its own DFNet run (those differ by float noise), so the fine-tuning *updates*
-    (weights after minus before) are compared, against how far fine-tuning moved the weights."""
+    """Both process counts fine-tune the 1-process DFNet run; the fine-tuning *updates* (weights after minus
+    before) are compared against how far fine-tuning moved the weights."""
     one, two = (r / "dm" for r in runs)
     m1, m2 = (json.loads((r / "metrics.json").read_text()) for r in (one, two))
     assert m1["steps"] == m2["steps"] == 4
     for a, b in zip(m1["history"], m2["history"], strict=True):
         assert a["step"] == b["step"] and a["holdout_loss"] == pytest.approx(b["holdout_loss"], rel=1e-4)
-    before = [load_checkpoint(r / "dfnet" / "model.pt")["model"] for r in runs]
+    before = [load_checkpoint(runs[0] / "dfnet" / "model.pt")["model"]] * 2
     after = [load_checkpoint(r / "dm" / "checkpoint.pt")["model"] for r in runs]
     keys = [k for k in after[0] if after[0][k].is_floating_point()]
     update = [{k: (a[k] - b[k]).double() for k in keys} for a, b in zip(after, before, strict=True)]

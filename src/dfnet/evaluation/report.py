@@ -90,7 +90,8 @@ def render_runs(infos: Sequence[RunInfo]) -> RenderRuns:
     nerf = next((i for i in infos if i.stage == "nerf" and "NeRF-W" not in i.label), None)
     nerf_w = next((i for i in infos if i.stage == "nerf" and "NeRF-W" in i.label), None)
     dfnet = next((i for i in infos if i.label == "DFNet"), None) or next(
-        (i for i in infos if i.stage in ("dfnet", "finetune")), None)
+        (i for i in infos if i.stage in ("dfnet", "finetune")), None
+    )
     if nerf is None:  # the NeRF-H a DFNet or DFNet_dm run was trained against
         for i in infos:
             ref = getattr(i.run, "nerf", None)
@@ -106,7 +107,7 @@ def collect_results(run: RunInfo, split: str) -> list[MethodResult]:
     """Every ``eval-<split>*.json`` of a run as a table row (``eval-test-refine10.json`` -> a '+ refine10' row)."""
     rows = []
     for f in sorted(run.path.glob(f"eval-{split}*.json")):
-        suffix = f.stem[len(f"eval-{split}"):]
+        suffix = f.stem[len(f"eval-{split}") :]
         try:
             metrics = json.loads(f.read_text())
         except (OSError, json.JSONDecodeError) as e:
@@ -159,8 +160,10 @@ def results_table(results: Sequence[MethodResult]) -> tuple[list[str], list[list
         m = r.metrics
         row = [r.label, f"{m.get('median_t_m', float('nan')):.3f} m / {m.get('median_r_deg', float('nan')):.2f}°"]
         row += [f"{100 * m['acc'][k]:.1f}%" if k in m.get("acc", {}) else "–" for k in keys + extra]
-        row += [f"{m.get('mean_t_m', float('nan')):.3f} m / {m.get('mean_r_deg', float('nan')):.2f}°",
-                str(m.get("n", "–"))]
+        row += [
+            f"{m.get('mean_t_m', float('nan')):.3f} m / {m.get('mean_r_deg', float('nan')):.2f}°",
+            str(m.get("n", "–")),
+        ]
         if timed:
             row.append(f"{m['ms_per_image']:.1f}" if "ms_per_image" in m else "–")
         rows.append(row)
@@ -207,8 +210,9 @@ def _pose_figures(rep: Report, results: Sequence[MethodResult], split: str, figs
         if gt_ref is None:
             gt_ref = m.gt_world_from_cam
         elif m.gt_world_from_cam.shape != gt_ref.shape or not np.allclose(m.gt_world_from_cam, gt_ref):
-            rep.missing.append(f"{r.label}: evaluated on other frames than the first method; left out of the "
-                               "trajectory figure")
+            rep.missing.append(
+                f"{r.label}: evaluated on other frames than the first method; left out of the trajectory figure"
+            )
             errors[r.label] = (m.t_err_m, m.r_err_deg)
             continue
         preds[r.label] = m.pred_world_from_cam
@@ -218,9 +222,15 @@ def _pose_figures(rep: Report, results: Sequence[MethodResult], split: str, figs
         rep.add("figure", (p, f"Cumulative distribution of the per-frame errors on the {split} split."))
     if preds:
         p = plot_trajectories(figs / "trajectories.png", gt_ref, preds)
-        rep.add("figure", (p, "Camera trajectories: ground truth (black) against each method's predictions, "
-                              "coloured by rotation error; grey lines join each true camera to its prediction. "
-                              "Top view (left) and side view (right)."))
+        rep.add(
+            "figure",
+            (
+                p,
+                "Camera trajectories: ground truth (black) against each method's predictions, "
+                "coloured by rotation error; grey lines join each true camera to its prediction. "
+                "Top view (left) and side view (right).",
+            ),
+        )
 
 
 def write_report(
@@ -258,16 +268,27 @@ def write_report(
     if results:
         oracle = oracle_result(infos, split)
         rep.add("table", results_table(results + ([oracle] if oracle is not None else [])))
-        rep.add("p", "Median translation / rotation error and the share of frames within each (m, °) threshold "
-                     "(both must hold), as in the paper's tables. Rotations are projected onto SO(3) before "
-                     "measuring." + (f" The {ORACLE_LABEL} gives every frame the pose of the training camera "
-                                     "nearest to its true position: it uses the ground truth, so it is no method "
-                                     "but the bound any retrieval of a training image can reach."
-                                     if oracle is not None else ""))
+        rep.add(
+            "p",
+            "Median translation / rotation error and the share of frames within each (m, °) threshold "
+            "(both must hold), as in the paper's tables. Rotations are projected onto SO(3) before "
+            "measuring."
+            + (
+                f" The {ORACLE_LABEL} gives every frame the pose of the training camera "
+                "nearest to its true position: it uses the ground truth, so it is no method "
+                "but the bound any retrieval of a training image can reach."
+                if oracle is not None
+                else ""
+            ),
+        )
         ranked = sorted((r for r in results if " + " not in r.label), key=lambda r: r.metrics.get("median_t_m", 1e9))
         if len(ranked) > 1:
-            rep.add("p", "Ordering by median translation error: " + " < ".join(
-                f"{r.label} ({r.metrics['median_t_m']:.3f} m)" for r in ranked) + ".")
+            rep.add(
+                "p",
+                "Ordering by median translation error: "
+                + " < ".join(f"{r.label} ({r.metrics['median_t_m']:.3f} m)" for r in ranked)
+                + ".",
+            )
     else:
         rep.add("p", "No evaluation results were found.")
     rep.add("h2", "Pose errors")
@@ -320,16 +341,20 @@ def _md(rep: Report, title: str, out: Path) -> str:
     return "\n".join(lines)
 
 
-_CSS = ("body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}"
-        "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}"
-        "td:first-child,th:first-child{text-align:left}th{background:#f3f3f3}img{max-width:100%}"
-        "figcaption{color:#555;font-size:90%;margin-bottom:1.5em}")
+_CSS = (
+    "body{font-family:system-ui,sans-serif;max-width:1150px;margin:2em auto;padding:0 1em;color:#222}"
+    "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;text-align:right}"
+    "td:first-child,th:first-child{text-align:left}th{background:#f3f3f3}img{max-width:100%}"
+    "figcaption{color:#555;font-size:90%;margin-bottom:1.5em}"
+)
 
 
 def _html(rep: Report, title: str) -> str:
     e = html.escape
-    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{e(title)}</title>"
-             f"<style>{_CSS}</style></head><body><h1>{e(title)}</h1>"]
+    parts = [
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{e(title)}</title>"
+        f"<style>{_CSS}</style></head><body><h1>{e(title)}</h1>"
+    ]
     for kind, payload in rep.blocks:
         if kind == "h2":
             parts.append(f"<h2>{e(str(payload))}</h2>")
@@ -343,8 +368,10 @@ def _html(rep: Report, title: str) -> str:
         elif kind == "figure":
             path, caption = payload
             data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
-            parts.append(f"<figure><img src='data:image/png;base64,{data}' alt='{e(caption)}'>"
-                         f"<figcaption>{e(caption)}</figcaption></figure>")
+            parts.append(
+                f"<figure><img src='data:image/png;base64,{data}' alt='{e(caption)}'>"
+                f"<figcaption>{e(caption)}</figcaption></figure>"
+            )
     if rep.missing:
         parts.append("<h2>Missing</h2><ul>" + "".join(f"<li>{e(m)}</li>" for m in rep.missing) + "</ul>")
     parts.append("</body></html>")
@@ -355,8 +382,9 @@ def _write(rep: Report, out: Path, title: str) -> Path:
     md = out / "report.md"
     atomic_write_text(md, _md(rep, title, out))
     atomic_write_text(out / "report.html", _html(rep, title))
-    log.info("report: %s (%d figures, %d missing pieces)", md, sum(k == "figure" for k, _ in rep.blocks),
-             len(rep.missing))
+    log.info(
+        "report: %s (%d figures, %d missing pieces)", md, sum(k == "figure" for k, _ in rep.blocks), len(rep.missing)
+    )
     return md
 
 

@@ -60,8 +60,8 @@ class DemoConfig(Config):
     """Steps of the frame-code NeRF-W shown beside NeRF-H in the report (0: skip it); on CPU it takes the
     first core that frees up."""
     baseline_epochs: int = 90
-    """Epoch cap of the PoseNet-style baseline (it usually stops earlier, its validation loss flat for the
-    preset's ``early_stop_patience`` epochs); about DFNet's training time on one core."""
+    """Epochs of the PoseNet-style baseline (fewer when its validation loss stays flat for the preset's
+    ``early_stop_patience`` epochs); about DFNet's training time, on one core."""
     dfnet_epochs: int = 30
     """DFNet epochs (render pairs, triplet mining and random view synthesis, refreshed every ``rvs_every``)."""
     finetune_epochs: int = 3
@@ -74,9 +74,20 @@ class DemoConfig(Config):
 
 DEMO_PRESETS: dict[str, DemoConfig] = {
     "full": DemoConfig(),
-    "quick": DemoConfig(height=48, width=64, n_train=40, n_test=16, n_unlabeled=16, nerf_steps=400,
-                        nerfw_steps=100, baseline_epochs=20, dfnet_epochs=5, finetune_epochs=2, refine_steps=2,
-                        report_renders=True),
+    "quick": DemoConfig(
+        height=48,
+        width=64,
+        n_train=40,
+        n_test=16,
+        n_unlabeled=16,
+        nerf_steps=400,
+        nerfw_steps=100,
+        baseline_epochs=20,
+        dfnet_epochs=5,
+        finetune_epochs=2,
+        refine_steps=2,
+        report_renders=True,
+    ),
 }
 """'full' (at most 10 minutes of pipeline on 2 CPU cores) and 'quick' (the test suite's run, the whole
 pipeline at toy size)."""
@@ -105,8 +116,9 @@ def _evaluate_all(runs: dict[str, Path], refine_steps: int, device: str | None) 
         if label != "baseline" and refine_steps > 0:
             evals[f"{label}+refine{refine_steps}"] = (run_dir, refine_steps)
     slow_first = sorted(evals, key=lambda label: -evals[label][1])  # so that two workers finish together
-    jobs = [partial(evaluate_run, evals[label][0], "test", refine=evals[label][1], device=device)
-            for label in slow_first]
+    jobs = [
+        partial(evaluate_run, evals[label][0], "test", refine=evals[label][1], device=device) for label in slow_first
+    ]
     done = run_side_by_side(jobs, threads=1, workers=2 if side_by_side_possible(device) else 1)
     got = dict(zip(slow_first, done, strict=True))
     return {label: _eval_keys(got[label]) for label in evals}
@@ -118,12 +130,14 @@ def _estimates(cfg: DemoConfig) -> dict[str, float]:
     train = cfg.n_train * 0.9  # the rest is held out for validation
     nerf_s = 0.04 * (cfg.nerf_steps + cfg.nerfw_steps)
     baseline_s = 0.009 * train * cfg.baseline_epochs * 0.6  # it usually stops early
-    return {"scene": 2 + 10 * px * (cfg.n_train + cfg.n_test + cfg.n_unlabeled) / 500,
-            "nerf": 10 + max(nerf_s, baseline_s),
-            "apr": 10 + 0.027 * train * cfg.dfnet_epochs,
-            "dfnet_dm": 10 + 0.1 * cfg.n_unlabeled * cfg.finetune_epochs,
-            "eval": 10 + 0.05 * px * cfg.n_test * cfg.refine_steps,
-            "report": 10}
+    return {
+        "scene": 2 + 10 * px * (cfg.n_train + cfg.n_test + cfg.n_unlabeled) / 500,
+        "nerf": 10 + max(nerf_s, baseline_s),
+        "apr": 10 + 0.027 * train * cfg.dfnet_epochs,
+        "dfnet_dm": 10 + 0.1 * cfg.n_unlabeled * cfg.finetune_epochs,
+        "eval": 10 + 0.05 * px * cfg.n_test * cfg.refine_steps,
+        "report": 10,
+    }
 
 
 def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
@@ -137,44 +151,84 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     from dfnet.training.nerf import train_nerf
     from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
-    scene, nerf, nerfw, base, dfn, dm = (out / n for n in ("scene", "nerf", "nerf_w", "baseline", "dfnet",
-                                                           "dfnet_dm"))
+    scene, nerf, nerfw, base, dfn, dm = (out / n for n in ("scene", "nerf", "nerf_w", "baseline", "dfnet", "dfnet_dm"))
     # counts only: every time budget of the presets is switched off (``override`` keeps a None, so replace)
     nerf_cfg = dataclasses.replace(preset(NERF_PRESETS, "synthetic"), steps=cfg.nerf_steps, minutes=None)
     nerfw_cfg = dataclasses.replace(nerf_cfg, steps=cfg.nerfw_steps, appearance="frame")
     apr = dataclasses.replace(preset(DFNET_PRESETS, "synthetic"), epochs=cfg.dfnet_epochs, minutes=None)
     baseline_cfg = dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False, epochs=cfg.baseline_epochs)
-    ft_cfg = dataclasses.replace(preset(FT_PRESETS, "cpu"), epochs=cfg.finetune_epochs, minutes=None)
+    ft_cfg = dataclasses.replace(preset(FT_PRESETS, "demo"), epochs=cfg.finetune_epochs, minutes=None)
 
     def make(resume: bool) -> dict:
         if not (scene / "TrainSplit.txt").is_file():
-            make_scene(scene, height=cfg.height, width=cfg.width, n_train=cfg.n_train, n_test=cfg.n_test,
-                       n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, overwrite=True)
+            make_scene(
+                scene,
+                height=cfg.height,
+                width=cfg.width,
+                n_train=cfg.n_train,
+                n_test=cfg.n_test,
+                n_unlabeled=cfg.n_unlabeled,
+                unlabeled_walk=cfg.unlabeled_walk,
+                overwrite=True,
+            )
         return {"path": str(scene)}
 
     def maps_and_baseline(resume: bool) -> dict:
         together = side_by_side_possible(device)
         # a NeRF run writes model.pt at every periodic checkpoint, so only its own resume knows whether it is
         # done (resuming a finished one returns at once); a DFNet run's metrics.json also ends an interrupted run
-        jobs = [partial(train_nerf, scene, nerf, nerf_cfg, resume=_resumable(nerf, resume), device=device,
-                        progress=progress and not together)]
+        jobs = [
+            partial(
+                train_nerf,
+                scene,
+                nerf,
+                nerf_cfg,
+                resume=_resumable(nerf, resume),
+                device=device,
+                progress=progress and not together,
+            )
+        ]
         if not _finished(base):
-            jobs.append(partial(train_dfnet, scene, None, base, baseline_cfg, resume=_resumable(base, resume),
-                                device=device, progress=progress and not together))
+            jobs.append(
+                partial(
+                    train_dfnet,
+                    scene,
+                    None,
+                    base,
+                    baseline_cfg,
+                    resume=_resumable(base, resume),
+                    device=device,
+                    progress=progress and not together,
+                )
+            )
         if cfg.nerfw_steps > 0:  # last: on CPU it waits for a free core
-            jobs.append(partial(train_nerf, scene, nerfw, nerfw_cfg, resume=_resumable(nerfw, resume), device=device,
-                                progress=progress and not together))
+            jobs.append(
+                partial(
+                    train_nerf,
+                    scene,
+                    nerfw,
+                    nerfw_cfg,
+                    resume=_resumable(nerfw, resume),
+                    device=device,
+                    progress=progress and not together,
+                )
+            )
         run_side_by_side(jobs, threads=1, workers=2 if together else 1)
-        return {"nerf": str(nerf), "baseline": str(base), "nerf_w": str(nerfw) if cfg.nerfw_steps > 0 else None,
-                "side_by_side": together}
+        return {
+            "nerf": str(nerf),
+            "baseline": str(base),
+            "nerf_w": str(nerfw) if cfg.nerfw_steps > 0 else None,
+            "side_by_side": together,
+        }
 
     def dfnet_stage(resume: bool) -> dict:
         train_dfnet(scene, nerf, dfn, apr, resume=_resumable(dfn, resume), device=device, progress=progress)
         return {"path": str(dfn)}
 
     def dm_stage(resume: bool) -> dict:
-        finetune(dfn, nerf, f"{scene}:unlabeled", dm, ft_cfg, resume=_resumable(dm, resume), device=device,
-                 progress=progress)
+        finetune(
+            dfn, nerf, f"{scene}:unlabeled", dm, ft_cfg, resume=_resumable(dm, resume), device=device, progress=progress
+        )
         return {"path": str(dm)}
 
     def evaluate(resume: bool) -> dict:
@@ -182,19 +236,23 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
 
     def report(resume: bool) -> dict:
         runs = [base, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_steps > 0 else [])
-        path = write_report(runs, out / "report", renders=cfg.report_renders,
-                            title="dfnet demo: the synthetic room")
+        path = write_report(runs, out / "report", renders=cfg.report_renders, title="dfnet demo: the synthetic room")
         return {"path": str(path), "html": str(Path(path).with_suffix(".html"))}
 
     eta = _estimates(cfg)
     stages = [
         Stage("scene", "generate the synthetic scene", eta["scene"], make, scene / "TrainSplit.txt"),
-        Stage("nerf", "train NeRF-H" + (", a frame-code NeRF-W" if cfg.nerfw_steps > 0 else "")
-              + " and the PoseNet-style baseline (side by side on CPU)", eta["nerf"], maps_and_baseline,
-              nerf / "model.pt"),
+        Stage(
+            "nerf",
+            "train NeRF-H"
+            + (", a frame-code NeRF-W" if cfg.nerfw_steps > 0 else "")
+            + " and the PoseNet-style baseline (side by side on CPU)",
+            eta["nerf"],
+            maps_and_baseline,
+            nerf / "model.pt",
+        ),
         Stage("apr", "train DFNet (render pairs, triplet mining, RVS)", eta["apr"], dfnet_stage, dfn / "model.pt"),
-        Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", eta["dfnet_dm"], dm_stage,
-              dm / "model.pt"),
+        Stage("dfnet_dm", "fine-tune DFNet_dm on the unlabeled sequence", eta["dfnet_dm"], dm_stage, dm / "model.pt"),
         Stage("eval", "evaluate every model (with and without refinement)", eta["eval"], evaluate),
         Stage("report", "write the report", eta["report"], report),
     ]
@@ -213,13 +271,13 @@ class DemoResult:
 
 def summary_table(results: dict[str, dict], oracle: dict | None = None) -> str:
     """The printed results table; ``oracle`` (the nearest-training-camera bound) as its last row."""
-    lines = [f"{'method':<22} {'median t (m)':>12} {'median r (deg)':>14} {'5cm/5deg':>9} {'ms/img':>8}",
-             "-" * 69]
+    lines = [f"{'method':<22} {'median t (m)':>12} {'median r (deg)':>14} {'5cm/5deg':>9} {'ms/img':>8}", "-" * 69]
     rows = {**results, **({"oracle (nearest train)": oracle} if oracle is not None else {})}
     for name, m in rows.items():
         ms = f"{m['ms_per_image']:>8.1f}" if "ms_per_image" in m else f"{'-':>8}"
-        lines.append(f"{name:<22} {m['median_t_m']:>12.3f} {m['median_r_deg']:>14.2f} "
-                     f"{100 * m['acc']['5cm_5deg']:>8.1f}% {ms}")
+        lines.append(
+            f"{name:<22} {m['median_t_m']:>12.3f} {m['median_r_deg']:>14.2f} {100 * m['acc']['5cm_5deg']:>8.1f}% {ms}"
+        )
     return "\n".join(lines)
 
 
@@ -231,11 +289,18 @@ def scene_oracle(scene: Path) -> dict:
     return oracle_summary(load_scene(scene), "test")
 
 
-def run_demo(out: str | Path, config: DemoConfig = DEMO_PRESETS["full"], *, device: str | None = None,
-             progress: bool = True, echo=print) -> DemoResult:
+def run_demo(
+    out: str | Path,
+    config: DemoConfig = DEMO_PRESETS["full"],
+    *,
+    device: str | None = None,
+    progress: bool = True,
+    echo=print,
+) -> DemoResult:
     """Run (or resume) the demo in ``out``; returns the metrics and the report path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     results = run_stages(demo_stages(out, config, device, progress), out / "state.json", echo)
-    return DemoResult(out=out, results=results["eval"], report=Path(results["report"]["path"]),
-                      oracle=scene_oracle(out / "scene"))
+    return DemoResult(
+        out=out, results=results["eval"], report=Path(results["report"]["path"]), oracle=scene_oracle(out / "scene")
+    )

@@ -42,8 +42,9 @@ def cabinet(s: Surf) -> Shaded:
     front = s.n[:, 1] < -0.5
     lx, lz = s.local[:, 0], s.local[:, 2]
     seams = (grooves(lx + 0.75, 0.5, 0.01) + grooves(lz + 0.42, 0.28, 0.01)).clamp(0, 1)
-    knobs = 1 - smoothstep(0.015, 0.02, torch.hypot(torch.remainder(lx + 0.75, 0.5) - 0.25,
-                                                    torch.remainder(lz + 0.42, 0.28) - 0.2))
+    knobs = 1 - smoothstep(
+        0.015, 0.02, torch.hypot(torch.remainder(lx + 0.75, 0.5) - 0.25, torch.remainder(lz + 0.42, 0.28) - 0.2)
+    )
     col = col * (1 - 0.55 * seams * front)[:, None]
     return mix(col, rgb((0.75, 0.65, 0.35), s.p).expand_as(col), knobs * front), _zeros(s)
 
@@ -107,8 +108,9 @@ def pot(s: Surf) -> Shaded:
 def foliage(s: Surf) -> Shaded:
     leaf = _triplanar(s, 35, 5.0, 3)
     n = leaf.shape[0]
-    col = mix(rgb((0.04, 0.12, 0.03), s.p).expand(n, 3), rgb((0.2, 0.42, 0.1), s.p).expand(n, 3),
-              smoothstep(0.35, 0.65, leaf))
+    col = mix(
+        rgb((0.04, 0.12, 0.03), s.p).expand(n, 3), rgb((0.2, 0.42, 0.1), s.p).expand(n, 3), smoothstep(0.35, 0.65, leaf)
+    )
     return col, _zeros(s)
 
 
@@ -153,8 +155,18 @@ def table_leg(s: Surf) -> Shaded:
 
 
 FURNITURE = {
-    "cabinet": cabinet, "screen": screen, "dark_plastic": dark_plastic, "bookshelf": bookshelf, "sofa": sofa,
-    "pot": pot, "foliage": foliage, "bin": bin_, "pillar": pillar, "globe": globe, "crate": crate,
-    "table_top": table_top, "table_leg": table_leg,
+    "cabinet": cabinet,
+    "screen": screen,
+    "dark_plastic": dark_plastic,
+    "bookshelf": bookshelf,
+    "sofa": sofa,
+    "pot": pot,
+    "foliage": foliage,
+    "bin": bin_,
+    "pillar": pillar,
+    "globe": globe,
+    "crate": crate,
+    "table_top": table_top,
+    "table_leg": table_leg,
 }
 """Texture function of each furniture material name used in :func:`layout.default_layout`."""

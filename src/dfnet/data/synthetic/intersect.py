@@ -202,8 +202,16 @@ def _intersect_exact(o: Tensor, d: Tensor, prim: Primitive) -> tuple[Tensor, Ten
     raise TypeError(f"unknown primitive {prim!r}")
 
 
-def cast_primitives(o: Tensor, d: Tensor, prims: tuple[Primitive, ...], t: Tensor, normal: Tensor, local: Tensor,
-                    prim_id: Tensor, candidates: list[Tensor] | None = None) -> None:
+def cast_primitives(
+    o: Tensor,
+    d: Tensor,
+    prims: tuple[Primitive, ...],
+    t: Tensor,
+    normal: Tensor,
+    local: Tensor,
+    prim_id: Tensor,
+    candidates: list[Tensor] | None = None,
+) -> None:
     """Update the nearest-hit record (t, normal, local, prim_id), in place, with the layout primitives.
 
     ``candidates[i]`` (optional) lists the only rays that can hit primitive i (e.g. from its projected
@@ -236,8 +244,13 @@ def _update(o, d, prims, i: int, j: Tensor, t: Tensor, normal: Tensor, local: Te
     prim_id[sel] = 6 + i
 
 
-def cast(o: Tensor, d: Tensor, prims: tuple[Primitive, ...], candidates: list[Tensor] | None = None,
-         occluder: tuple[Tensor, Tensor, Tensor] | None = None) -> Hit:
+def cast(
+    o: Tensor,
+    d: Tensor,
+    prims: tuple[Primitive, ...],
+    candidates: list[Tensor] | None = None,
+    occluder: tuple[Tensor, Tensor, Tensor] | None = None,
+) -> Hit:
     """Nearest hit of rays starting inside the room.
 
     ``candidates``: see :func:`cast_primitives`. ``occluder`` = (ray indices (M,), centres (M, 3),

@@ -75,16 +75,28 @@ def irradiance(p: Tensor, n: Tensor, shadow_maps: tuple[ShadowMap, ...] | None) 
     return irr
 
 
-def shade(o: Tensor, d: Tensor, hit: Hit, prims: tuple[Primitive, ...], bank: NoiseBank,
-          shadow_maps: tuple[ShadowMap, ...] | None, hue_of: Tensor | None = None) -> Tensor:
+def shade(
+    o: Tensor,
+    d: Tensor,
+    hit: Hit,
+    prims: tuple[Primitive, ...],
+    bank: NoiseBank,
+    shadow_maps: tuple[ShadowMap, ...] | None,
+    hue_of: Tensor | None = None,
+) -> Tensor:
     """Linear colour (N, 3) of the hits of rays o + t d (N, 3)."""
     p = o + hit.t[:, None] * d
     albedo, emission = _albedo(hit, p, prims, bank, hue_of)
     return albedo * irradiance(p, hit.normal, shadow_maps)[:, None] + emission
 
 
-def render_rays(origins: Tensor, dirs: Tensor, prims: tuple[Primitive, ...], bank: NoiseBank,
-                shadow_maps: tuple[ShadowMap, ...] | None = None) -> tuple[Tensor, Tensor, Tensor]:
+def render_rays(
+    origins: Tensor,
+    dirs: Tensor,
+    prims: tuple[Primitive, ...],
+    bank: NoiseBank,
+    shadow_maps: tuple[ShadowMap, ...] | None = None,
+) -> tuple[Tensor, Tensor, Tensor]:
     """Linear colour (N, 3), ray parameter (N,) and hit id (N,) of arbitrary rays (N, 3) from inside the room."""
     hit = cast(origins, dirs, prims)
     return shade(origins, dirs, hit, prims, bank, shadow_maps), hit.t, hit.prim
@@ -101,8 +113,9 @@ def bounding_corners(prim: Primitive) -> Tensor:
     """(8, 3) corners of a box enclosing the primitive (the box itself for boxes, turned with it)."""
     if isinstance(prim, Box):
         a = math.radians(prim.yaw_deg)
-        rot = torch.tensor([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]],
-                           dtype=torch.float64)
+        rot = torch.tensor(
+            [[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64
+        )
         centre, half = torch.tensor(prim.center, dtype=torch.float64), torch.tensor(prim.half, dtype=torch.float64)
     else:
         c, r = bounding_sphere(prim)
@@ -113,8 +126,9 @@ def bounding_corners(prim: Primitive) -> Tensor:
     return centre + ((signs * (half + 1e-3)) @ rot.T)
 
 
-def projected_candidates(world_from_cam: Tensor, intrinsics: Tensor, hw: tuple[int, int], corners: Tensor,
-                         near: float = 1e-3) -> Tensor:
+def projected_candidates(
+    world_from_cam: Tensor, intrinsics: Tensor, hw: tuple[int, int], corners: Tensor, near: float = 1e-3
+) -> Tensor:
     """Flat ray indices (frame-major, row-major pixels) whose pixel may see a convex solid.
 
     Conservative: the pixel rectangle bounding the projected corners of an enclosing box (the whole

@@ -27,8 +27,13 @@ class ShadowMap:
     Row i is polar angle (i + 0.5) * pi / H from +z, column j azimuth (j + 0.5) * 2 pi / W."""
 
 
-def build_shadow_map(light: tuple[float, float, float], prims: tuple[Primitive, ...], height: int,
-                     device: torch.device | str = "cpu", chunk: int = 1 << 18) -> ShadowMap:
+def build_shadow_map(
+    light: tuple[float, float, float],
+    prims: tuple[Primitive, ...],
+    height: int,
+    device: torch.device | str = "cpu",
+    chunk: int = 1 << 18,
+) -> ShadowMap:
     """Cast ``height x 2 height`` rays from the light against the furniture."""
     w = 2 * height
     theta = (torch.arange(height, device=device, dtype=torch.float32) + 0.5) * (math.pi / height)
@@ -38,7 +43,7 @@ def build_shadow_map(light: tuple[float, float, float], prims: tuple[Primitive, 
     origin = torch.tensor(light, device=device, dtype=torch.float32)
     out = []
     for start in range(0, dirs.shape[0], chunk):
-        d = dirs[start:start + chunk]
+        d = dirs[start : start + chunk]
         out.append(first_primitive_hit(origin.expand_as(d), d, prims))
     return ShadowMap(light=origin, dist=torch.cat(out).reshape(height, w))
 

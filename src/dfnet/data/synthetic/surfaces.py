@@ -156,8 +156,11 @@ def wall_south(s: Surf) -> Shaded:
     frame = rgb((0.8, 0.8, 0.78), s.p).expand_as(col)
     col = mix(col, frame, win)
     cloud = s.bank.fbm(u, v, 12, octaves=3, scale=1.5)
-    sky = mix(rgb((0.35, 0.55, 0.9), s.p).expand_as(col), rgb((0.9, 0.92, 0.95), s.p).expand_as(col),
-              smoothstep(0.45, 0.7, cloud) * 0.8 + 0.2 * (2.0 - v))
+    sky = mix(
+        rgb((0.35, 0.55, 0.9), s.p).expand_as(col),
+        rgb((0.9, 0.92, 0.95), s.p).expand_as(col),
+        smoothstep(0.45, 0.7, cloud) * 0.8 + 0.2 * (2.0 - v),
+    )
     col = mix(col, torch.zeros_like(col), glass)
     return col, sky * (0.8 * glass)[:, None]
 
@@ -199,13 +202,12 @@ def wall_north(s: Surf) -> Shaded:
     lower = _paint(s, u, v, (0.45, 0.3, 0.22), 42)
     col = mix(lower, upper, smoothstep(0.895, 0.905, v))
     rail = rect(v, v, 0.88, 0.93, -1, 1, soft=0.004)
-    col = mix(col, rgb((0.78, 0.75, 0.68), s.p).expand_as(col) * (0.85 + 0.15 * smoothstep(0.88, 0.93, v))[:, None],
-              rail)
+    col = mix(
+        col, rgb((0.78, 0.75, 0.68), s.p).expand_as(col) * (0.85 + 0.15 * smoothstep(0.88, 0.93, v))[:, None], rail
+    )
     col = _framed(s, col, u, v, (0.45, 1.65, 1.05, 1.85), _landscape)
-    col = _in_region(s, col, u, v, (-0.22, 0.12, 1.83, 2.17),
-                     lambda s, u, v, c: _clock(s, c, u, v, -0.05, 2.0, 0.17))
-    col = _framed(s, col, u, v, (-2.2, -1.75, 1.45, 1.95),
-                  lambda s, u, v: _mosaic(s, u * 0.7 + 7.0, v * 0.7, 0.07, 43))
+    col = _in_region(s, col, u, v, (-0.22, 0.12, 1.83, 2.17), lambda s, u, v, c: _clock(s, c, u, v, -0.05, 2.0, 0.17))
+    col = _framed(s, col, u, v, (-2.2, -1.75, 1.45, 1.95), lambda s, u, v: _mosaic(s, u * 0.7 + 7.0, v * 0.7, 0.07, 43))
     return _baseboard(s, u, col), _zeros(s)
 
 

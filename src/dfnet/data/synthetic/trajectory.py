@@ -107,8 +107,9 @@ def _walk(visit: Revisit, rng: np.random.Generator):
     """The walk ``visit`` with draws from ``rng``, as two functions of sequence time t (cycles, array):
     route position u(t) and offsets (len(t), 5). The draws do not depend on the number of frames."""
     pace_phase = rng.uniform(0, 2 * math.pi)
-    amp = np.array([visit.offset_m, visit.offset_m, visit.height_m, math.radians(visit.yaw_deg),
-                    math.radians(visit.pitch_deg)])
+    amp = np.array(
+        [visit.offset_m, visit.offset_m, visit.height_m, math.radians(visit.yaw_deg), math.radians(visit.pitch_deg)]
+    )
     freq = rng.integers(visit.cycles[0], visit.cycles[1] + 1, size=(5, 2))
     phase = rng.uniform(0, 2 * math.pi, size=(5, 2))
 
@@ -122,8 +123,9 @@ def _walk(visit: Revisit, rng: np.random.Generator):
     return position, offsets
 
 
-def revisit_path(n: int, route: PathSpec, route_rng: np.random.Generator, visit: Revisit,
-                 rng: np.random.Generator) -> np.ndarray:
+def revisit_path(
+    n: int, route: PathSpec, route_rng: np.random.Generator, visit: Revisit, rng: np.random.Generator
+) -> np.ndarray:
     """``n`` poses (n, 4, 4) walking once more along the route that ``camera_path(., route, route_rng)``
     follows (same phases), per ``visit``; the offsets and pace are drawn from ``rng``."""
     position, offsets = _walk(visit, rng)
@@ -131,8 +133,15 @@ def revisit_path(n: int, route: PathSpec, route_rng: np.random.Generator, visit:
     return _route_poses(position(t), route, _phases(route_rng), offsets(t))
 
 
-def follow_path(n: int, route: PathSpec, route_rng: np.random.Generator, leader: Revisit,
-                leader_rng: np.random.Generator, visit: Revisit, rng: np.random.Generator) -> np.ndarray:
+def follow_path(
+    n: int,
+    route: PathSpec,
+    route_rng: np.random.Generator,
+    leader: Revisit,
+    leader_rng: np.random.Generator,
+    visit: Revisit,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """``n`` poses (n, 4, 4) walking along the displaced path of the walk ``leader`` (drawn from
     ``leader_rng``, as :func:`revisit_path` draws it) rather than along the route: wherever this walk is on
     the route, it takes the leader's offset there, plus small offsets of its own (``visit``, drawn from

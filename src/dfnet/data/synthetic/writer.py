@@ -51,9 +51,11 @@ logger = logging.getLogger(__name__)
 
 TRANSIENT_FRACTION = 0.15
 """Fraction of frames of every sequence with a transient occluder."""
-SEQUENCES = (("train", "Train", 1, None, ex.TRAIN_EXPOSURE),
-             ("test", "Test", 2, TEST_VISIT, ex.TEST_EXPOSURE),
-             ("unlabeled", "Unlabeled", 3, UNLABELED_VISIT, ex.TEST_EXPOSURE))
+SEQUENCES = (
+    ("train", "Train", 1, None, ex.TRAIN_EXPOSURE),
+    ("test", "Test", 2, TEST_VISIT, ex.TEST_EXPOSURE),
+    ("unlabeled", "Unlabeled", 3, UNLABELED_VISIT, ex.TEST_EXPOSURE),
+)
 """(split, split-file prefix, sequence number, revisit of the training route (None: the route itself),
 exposure range) of each sequence."""
 
@@ -81,8 +83,15 @@ def sequence_poses(n: int, number: int, visit: Revisit | Follow | None, seed: in
         return camera_path(n, TRAIN_PATH, route_rng)
     if isinstance(visit, Follow):
         leader = {num: v for _, _, num, v, _ in SEQUENCES}[visit.leader]
-        return follow_path(n, TRAIN_PATH, route_rng, leader, np.random.default_rng([seed, visit.leader, 1]),
-                           visit.visit, np.random.default_rng([seed, number, 1]))
+        return follow_path(
+            n,
+            TRAIN_PATH,
+            route_rng,
+            leader,
+            np.random.default_rng([seed, visit.leader, 1]),
+            visit.visit,
+            np.random.default_rng([seed, number, 1]),
+        )
     return revisit_path(n, TRAIN_PATH, route_rng, visit, np.random.default_rng([seed, number, 1]))
 
 
@@ -103,8 +112,21 @@ def intrinsics_text(fx: float, fy: float, cx: float, cy: float) -> str:
     return "".join("".join(f"{x: .8e}\t" for x in row) + "\n" for row in k)
 
 
-def _write_sequence(folder: Path, poses: np.ndarray, gains, gammas, tr: ex.Transients, hw, intr, prims, bank, maps,
-                    device, chunk_frames: int, progress: Callable[[int], None] | None) -> None:
+def _write_sequence(
+    folder: Path,
+    poses: np.ndarray,
+    gains,
+    gammas,
+    tr: ex.Transients,
+    hw,
+    intr,
+    prims,
+    bank,
+    maps,
+    device,
+    chunk_frames: int,
+    progress: Callable[[int], None] | None,
+) -> None:
     folder.mkdir()
     n = poses.shape[0]
     for start in range(0, n, chunk_frames):
@@ -162,8 +184,10 @@ def make_scene(
     """
     out = Path(out)
     if min(height, width) < 4 or min(n_train, n_test) < 1 or n_unlabeled < 0:
-        raise ConfigError(f"make-scene: need height, width >= 4, n_train, n_test >= 1 (got {height}x{width}, "
-                          f"{n_train}/{n_test}/{n_unlabeled})")
+        raise ConfigError(
+            f"make-scene: need height, width >= 4, n_train, n_test >= 1 (got {height}x{width}, "
+            f"{n_train}/{n_test}/{n_unlabeled})"
+        )
     if unlabeled_walk not in UNLABELED_WALKS:
         raise ConfigError(f"make-scene: unlabeled walk {unlabeled_walk!r}; expected one of {sorted(UNLABELED_WALKS)}")
     if not 0.0 <= unlabeled_transients <= 1.0:
@@ -178,8 +202,16 @@ def make_scene(
     try:
         if threads is not None and dev.type == "cpu":
             torch.set_num_threads(threads)
-        info = _build(tmp, height, width, {"train": n_train, "test": n_test, "unlabeled": n_unlabeled}, seed,
-                      UnlabeledSequence(unlabeled_walk, unlabeled_transients), dev, progress)
+        info = _build(
+            tmp,
+            height,
+            width,
+            {"train": n_train, "test": n_test, "unlabeled": n_unlabeled},
+            seed,
+            UnlabeledSequence(unlabeled_walk, unlabeled_transients),
+            dev,
+            progress,
+        )
         (tmp / "scene.json").write_text(json.dumps(info, indent=1) + "\n")
         if out.exists():
             old = out.parent / f"{out.name}.old-{os.getpid()}"
@@ -211,8 +243,16 @@ class UnlabeledSequence:
     transient_fraction: float
 
 
-def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: int, unlabeled: UnlabeledSequence,
-           device, progress) -> dict:
+def _build(
+    root: Path,
+    height: int,
+    width: int,
+    counts: dict[str, int],
+    seed: int,
+    unlabeled: UnlabeledSequence,
+    device,
+    progress,
+) -> dict:
     f = 585.0 * width / 640.0
     intr = (f, f, width / 2.0, height / 2.0)
     (root / "camera-intrinsics.txt").write_text(intrinsics_text(*intr))
@@ -231,8 +271,21 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
         gains, gammas = ex.exposure_schedule(n, exp_range, np.random.default_rng([seed, number, 2]))
         tr = ex.draw_transients(n, transients, np.random.default_rng([seed, number, 3]))
         folder = f"seq-{number:02d}"
-        _write_sequence(root / folder, poses, gains, gammas, tr, (height, width), intr, prims, bank, maps, device,
-                        max(1, (1 << 18) // (height * width)), progress)
+        _write_sequence(
+            root / folder,
+            poses,
+            gains,
+            gammas,
+            tr,
+            (height, width),
+            intr,
+            prims,
+            bank,
+            maps,
+            device,
+            max(1, (1 << 18) // (height * width)),
+            progress,
+        )
         centres[split] = poses[:, :3, 3]
         sequences[split] = {
             "folder": folder,
@@ -241,10 +294,20 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
             "gamma_range": [float(gammas.min()), float(gammas.max())],
             "transient_fraction": float(tr.flags.mean()),
             "frames": [
-                {"name": f"{folder}/frame-{i:06d}", "gain": round(float(gains[i]), 6),
-                 "gamma": round(float(gammas[i]), 6), "transient": bool(tr.flags[i]),
-                 **({"transient_center_cam": [round(float(x), 6) for x in tr.offset_cam[i]],
-                     "transient_radius": round(float(tr.radius[i]), 6)} if tr.flags[i] else {})}
+                {
+                    "name": f"{folder}/frame-{i:06d}",
+                    "gain": round(float(gains[i]), 6),
+                    "gamma": round(float(gammas[i]), 6),
+                    "transient": bool(tr.flags[i]),
+                    **(
+                        {
+                            "transient_center_cam": [round(float(x), 6) for x in tr.offset_cam[i]],
+                            "transient_radius": round(float(tr.radius[i]), 6),
+                        }
+                        if tr.flags[i]
+                        else {}
+                    ),
+                }
                 for i in range(n)
             ],
         }
@@ -252,9 +315,17 @@ def _build(root: Path, height: int, width: int, counts: dict[str, int], seed: in
     return {
         "generator": "dfnet.data.synthetic",
         "format_version": 1,
-        "settings": {"height": height, "width": width, "n_train": counts["train"], "n_test": counts["test"],
-                     "n_unlabeled": counts["unlabeled"], "seed": seed, "transient_fraction": TRANSIENT_FRACTION,
-                     "unlabeled_walk": unlabeled.walk, "unlabeled_transient_fraction": unlabeled.transient_fraction},
+        "settings": {
+            "height": height,
+            "width": width,
+            "n_train": counts["train"],
+            "n_test": counts["test"],
+            "n_unlabeled": counts["unlabeled"],
+            "seed": seed,
+            "transient_fraction": TRANSIENT_FRACTION,
+            "unlabeled_walk": unlabeled.walk,
+            "unlabeled_transient_fraction": unlabeled.transient_fraction,
+        },
         "intrinsics": {"fx": intr[0], "fy": intr[1], "cx": intr[2], "cy": intr[3]},
         "world": "metres, z up, floor at z=0; poses camera-to-world with OpenCV camera axes",
         "room": {"lo": list(ROOM_LO), "hi": list(ROOM_HI)},
