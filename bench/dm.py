@@ -94,7 +94,7 @@ def errors_on(run: Path, scene: Path, split: str) -> dict:
     """Median/mean errors of a run's network on a split (APR frame = metric frame up to a rigid map)."""
     loc = RunLocalizer(run)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), split, loc.hw).to(loc.device)
-    pred = torch.cat([loc.predict_apr(frames.images[i:i + 32]) for i in range(0, len(frames), 32)])
+    pred = torch.cat([loc.predict_apr(frames.images[i : i + 32]) for i in range(0, len(frames), 32)])
     t, r = pose_errors(pred.cpu(), frames.world_from_cam_apr.cpu())
     s = summarize_errors(t.numpy(), r.numpy())
     return {k: s[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "n")}
@@ -115,9 +115,14 @@ def _finetune(dfnet: Path, nerf: Path, scene: Path, out: Path, cfg: FinetuneConf
 
 def finetune_result(out: Path, scene: Path) -> dict:
     m = json.loads((out / "metrics.json").read_text())
-    return {"run": str(out), "steps": m["steps"], "holdout_loss": [m["initial_holdout_loss"], m["best_holdout_loss"]],
-            "best_step": m["best_step"], "test": errors_on(out, scene, "test"),
-            "unlabeled": errors_on(out, scene, "unlabeled")}
+    return {
+        "run": str(out),
+        "steps": m["steps"],
+        "holdout_loss": [m["initial_holdout_loss"], m["best_holdout_loss"]],
+        "best_step": m["best_step"],
+        "test": errors_on(out, scene, "test"),
+        "unlabeled": errors_on(out, scene, "unlabeled"),
+    }
 
 
 def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], cfgs: dict[str, RefineConfig]) -> dict:
@@ -140,16 +145,28 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
             out = loc.refine(images, init, k, hist, n)
             ms = (time.perf_counter() - t_start) * 1000 / len(idx)
             median_t, median_r = error_medians(*pose_errors(out.world_from_cam_apr.cpu(), gt.cpu()))
-            res["runs"].append({"config": cname, "lr_rot": rc.lr_rot, "lr_trans": rc.lr_trans, "steps": n,
-                                "median_t_m": median_t, "median_r_deg": median_r,
-                                "loss": [float(out.initial_loss.mean()), float(out.loss.mean())],
-                                "ms_per_image": round(ms, 1)})
+            res["runs"].append(
+                {
+                    "config": cname,
+                    "lr_rot": rc.lr_rot,
+                    "lr_trans": rc.lr_trans,
+                    "steps": n,
+                    "median_t_m": median_t,
+                    "median_r_deg": median_r,
+                    "loss": [float(out.initial_loss.mean()), float(out.loss.mean())],
+                    "ms_per_image": round(ms, 1),
+                }
+            )
             log(f"refine {run.name} {cname} N={n}: {res['runs'][-1]}")
     return res
 
 
-VARIANTS = {"dm": "route walk", "dm-imagenet": "ImageNet VGG16", "dm-unl-test": "unlabeled on the test walk",
-            "dm-unl-occluded": "occluded unlabeled"}
+VARIANTS = {
+    "dm": "route walk",
+    "dm-imagenet": "ImageNet VGG16",
+    "dm-unl-test": "unlabeled on the test walk",
+    "dm-unl-occluded": "occluded unlabeled",
+}
 """The benchmark's saved variants (``--section`` of each run, so docs/bench-SECTION.json) and their column
 headings in the ``dm`` section, in column order. A section not listed here gets a column after these, headed
 by its ``--title``."""
@@ -166,8 +183,10 @@ def _errors(e: dict | None) -> str:
 def _dfnet_run(r: dict | None) -> str:
     if not r:
         return "-"
-    return (f"{r['backbone']} at width {r['width_mult']}, initial weights `{r['weights']}`, Adam {r['lr']:g}, "
-            f"{r['minutes']:g} min of {r['budget_clock']} time ({r['steps']} steps, stopped by {r['stop_reason']})")
+    return (
+        f"{r['backbone']} at width {r['width_mult']}, initial weights `{r['weights']}`, Adam {r['lr']:g}, "
+        f"{r['minutes']:g} min of {r['budget_clock']} time ({r['steps']} steps, stopped by {r['stop_reason']})"
+    )
 
 
 def saved_variants() -> dict[str, dict]:
@@ -187,14 +206,29 @@ def markdown(variants: dict[str, dict]) -> str:
     cols = {name: _column(name, res) for name, res in variants.items()}
     vs = list(variants.values())
     names = {k: v for res in vs for k, v in res["ablation_names"].items()}
-    lines = [heading("Direct feature matching (DFNet_dm, refinement, L_dm vs offset)"), "",
-             "Synthetic scene, CPU preset, clean protocol (unlabeled = the scene's third sequence; test never "
-             "trained on). One column per variant: the scene's unlabeled walk or the DFNet run differs. Each column "
-             "is docs/bench-SECTION.json, written by its command below; `python -m bench.dm --render-only` "
-             "rebuilds this section from those files, so rerunning one variant updates its column.", "",
-             *table(["variant", "section", "machine", "fine-tuning budget (each)", "DFNet run"],
-                    [[cols[n], f"`{n}`", r["machine"], f"{r['minutes']} min of {r.get('clock', 'wall')} time",
-                      _dfnet_run(r.get("dfnet_run"))] for n, r in variants.items()]), ""]
+    lines = [
+        heading("Direct feature matching (DFNet_dm, refinement, L_dm vs offset)"),
+        "",
+        "Synthetic scene, CPU preset, clean protocol (unlabeled = the scene's third sequence; test never "
+        "trained on). One column per variant: the scene's unlabeled walk or the DFNet run differs. Each column "
+        "is docs/bench-SECTION.json, written by its command below; `python -m bench.dm --render-only` "
+        "rebuilds this section from those files, so rerunning one variant updates its column.",
+        "",
+        *table(
+            ["variant", "section", "machine", "fine-tuning budget (each)", "DFNet run"],
+            [
+                [
+                    cols[n],
+                    f"`{n}`",
+                    r["machine"],
+                    f"{r['minutes']} min of {r.get('clock', 'wall')} time",
+                    _dfnet_run(r.get("dfnet_run")),
+                ]
+                for n, r in variants.items()
+            ],
+        ),
+        "",
+    ]
     for n, r in variants.items():
         note = f" {r['load_note']}" if r.get("load_note") else ""
         refine = ""
@@ -207,25 +241,40 @@ def markdown(variants: dict[str, dict]) -> str:
 
     def rows(split: str) -> list[list[str]]:
         out = [["DFNet", *(_errors(r["dfnet"][split]) for r in vs)]]
-        return out + [[name, *(_errors(r["finetune"][k][split]) if k in r["finetune"] else "-" for r in vs)]
-                      for k, name in names.items()]
+        return out + [
+            [name, *(_errors(r["finetune"][k][split]) if k in r["finetune"] else "-" for r in vs)]
+            for k, name in names.items()
+        ]
 
     def holdout(f: dict | None) -> str:
         if f is None:
             return "-"
         return f"{f['holdout_loss'][0]:.4f} -> {f['holdout_loss'][1]:.4f} (step {f['best_step']} of {f['steps']})"
 
-    lines += ["", "### Table 4(b)-style ablation (test sequence; median, mean in parentheses)", "",
-              *table(header, rows("test")), "",
-              "Exposure-varied unlabeled frames (what the fine-tuning saw, labels only for this report):", "",
-              *table(header, rows("unlabeled")), "",
-              "Held-out matching loss (the selection signal) at step 0 and at the selected step:", "",
-              *table(header, [[name, *(holdout(r["finetune"].get(k)) for r in vs)] for k, name in names.items()
-]), "",
-              "### Table 6(a)-style feature levels (test)", "",
-              *table(["levels", *cols.values()],
-                     [[name, *(_errors(r["finetune"][k]["test"]) if k in r["finetune"] else "-" for r in vs)]
-                      for k, name in (("feature", "F"), ("levels01", "F+M"), ("levels012", "F+M+C"))])]
+    lines += [
+        "",
+        "### Table 4(b)-style ablation (test sequence; median, mean in parentheses)",
+        "",
+        *table(header, rows("test")),
+        "",
+        "Exposure-varied unlabeled frames (what the fine-tuning saw, labels only for this report):",
+        "",
+        *table(header, rows("unlabeled")),
+        "",
+        "Held-out matching loss (the selection signal) at step 0 and at the selected step:",
+        "",
+        *table(header, [[name, *(holdout(r["finetune"].get(k)) for r in vs)] for k, name in names.items()]),
+        "",
+        "### Table 6(a)-style feature levels (test)",
+        "",
+        *table(
+            ["levels", *cols.values()],
+            [
+                [name, *(_errors(r["finetune"][k]["test"]) if k in r["finetune"] else "-" for r in vs)]
+                for k, name in (("feature", "F"), ("levels01", "F+M"), ("levels012", "F+M+C"))
+            ],
+        ),
+    ]
     for run in dict.fromkeys(k for r in vs for k in r.get("refine", {})):
         refs = [r.get("refine", {}).get(run) for r in vs]
         settings = dict.fromkeys((x["config"], x["steps"]) for ref in refs if ref for x in ref["runs"])
@@ -237,23 +286,48 @@ def markdown(variants: dict[str, dict]) -> str:
             loss = f"{x['loss'][0]:.4f} -> {x['loss'][1]:.4f}"
             return f"{x['median_t_m']:.3f} m / {x['median_r_deg']:.2f}° ({loss}, {x['ms_per_image']} ms)"
 
-        lines += ["", f"### Test-time refinement of {run}", "",
-                  "Median after N steps (matching loss before -> after, ms per image), by update and "
-                  "lr_rot / lr_trans.", "",
-                  *table(["update, lr_rot / lr_trans, N", *cols.values()],
-                         [["test frames", *(str(ref["n_frames"]) if ref else "-" for ref in refs)],
-                          ["before", *(f"{ref['before']['median_t_m']:.3f} m / {ref['before']['median_r_deg']:.2f}°"
-                                       if ref else "-" for ref in refs)],
-                          *([f"{c}, N = {k}", *(after(ref, (c, k)) for ref in refs)] for c, k in settings)])]
+        lines += [
+            "",
+            f"### Test-time refinement of {run}",
+            "",
+            "Median after N steps (matching loss before -> after, ms per image), by update and lr_rot / lr_trans.",
+            "",
+            *table(
+                ["update, lr_rot / lr_trans, N", *cols.values()],
+                [
+                    ["test frames", *(str(ref["n_frames"]) if ref else "-" for ref in refs)],
+                    [
+                        "before",
+                        *(
+                            f"{ref['before']['median_t_m']:.3f} m / {ref['before']['median_r_deg']:.2f}°"
+                            if ref
+                            else "-"
+                            for ref in refs
+                        ),
+                    ],
+                    *([f"{c}, N = {k}", *(after(ref, (c, k)) for ref in refs)] for c, k in settings),
+                ],
+            ),
+        ]
 
     def monotone(c: dict) -> str:
-        return (f"up to {c['trans_m'][c['mono_upto']]} m and {c['rot_deg'][c['mono_upto']]}° for every exposure: "
-                f"translation {c['monotone']['trans']}, rotation {c['monotone']['rot']}")
+        return (
+            f"up to {c['trans_m'][c['mono_upto']]} m and {c['rot_deg'][c['mono_upto']]}° for every exposure: "
+            f"translation {c['monotone']['trans']}, rotation {c['monotone']['rot']}"
+        )
 
-    lines += ["", "### L_dm against pose offset (paper fig. 5)", "",
-              *table(["", *cols.values()],
-                     [["curves", *(f"![loss vs offset, {cols[n]}]({curve_png(r).name})" for n, r in variants.items())],
-                      ["feature loss (per_channel) monotone", *(monotone(r["curves"]) for r in vs)]])]
+    lines += [
+        "",
+        "### L_dm against pose offset (paper fig. 5)",
+        "",
+        *table(
+            ["", *cols.values()],
+            [
+                ["curves", *(f"![loss vs offset, {cols[n]}]({curve_png(r).name})" for n, r in variants.items())],
+                ["feature loss (per_channel) monotone", *(monotone(r["curves"]) for r in vs)],
+            ],
+        ),
+    ]
     return "\n".join(lines)
 
 
@@ -281,16 +355,31 @@ def main() -> None:
     ap.add_argument("--load-note", default="", help="note on machine load, printed with the results")
     ap.add_argument("--threads", type=int, help="torch threads (1 is much faster on a CPU shared with other jobs)")
     ap.add_argument("--refine-steps", type=int, nargs="+", default=[10, 30, 50], help="refinement step counts N")
-    ap.add_argument("--clock", choices=["wall", "process"], default="wall",
-                    help="fine-tuning budget clock: wall time, or process CPU time (fair on a shared machine)")
-    ap.add_argument("--parallel", type=int, default=1,
-                    help="fine-tune this many variants side by side, one process and one torch thread each")
-    ap.add_argument("--keep-refine", action="store_true",
-                    help="reuse the refinement tables of docs/bench-dm.json when they are of the same DFNet run")
-    ap.add_argument("--render-only", action="store_true",
-                    help="only rebuild the dm section of docs/benchmarks.md from the saved docs/bench-dm*.json")
-    ap.add_argument("--refine-only", action="store_true",
-                    help="rerun only the refinement tables on the runs of the saved results")
+    ap.add_argument(
+        "--clock",
+        choices=["wall", "process"],
+        default="wall",
+        help="fine-tuning budget clock: wall time, or process CPU time (fair on a shared machine)",
+    )
+    ap.add_argument(
+        "--parallel",
+        type=int,
+        default=1,
+        help="fine-tune this many variants side by side, one process and one torch thread each",
+    )
+    ap.add_argument(
+        "--keep-refine",
+        action="store_true",
+        help="reuse the refinement tables of docs/bench-dm.json when they are of the same DFNet run",
+    )
+    ap.add_argument(
+        "--render-only",
+        action="store_true",
+        help="only rebuild the dm section of docs/benchmarks.md from the saved docs/bench-dm*.json",
+    )
+    ap.add_argument(
+        "--refine-only", action="store_true", help="rerun only the refinement tables on the runs of the saved results"
+    )
     add_section_args(ap, "dm")
     a = ap.parse_args()
     if a.threads:
@@ -315,30 +404,44 @@ def main() -> None:
     scene = a.scene or ensure_scene(work, a.quick)
     nerf = a.nerf or ensure_nerf(scene, work / "nerf-h", "histogram", a.nerf_minutes)
     dfnet = a.dfnet or ensure_dfnet(scene, nerf, work / "dfnet", a.dfnet_minutes)
-    res: dict = {"section": a.section, "title": a.title,
-                 "machine": machine(), "minutes": a.minutes, "clock": a.clock, "load_note": a.load_note,
-                 "ablation_names": ABLATION,
-                 "command": command_line("bench.dm", sys.argv[1:], drop=("--load-note", "--title")),
-                 "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)}}
+    res: dict = {
+        "section": a.section,
+        "title": a.title,
+        "machine": machine(),
+        "minutes": a.minutes,
+        "clock": a.clock,
+        "load_note": a.load_note,
+        "ablation_names": ABLATION,
+        "command": command_line("bench.dm", sys.argv[1:], drop=("--load-note", "--title")),
+        "runs": {"scene": str(scene), "nerf": str(nerf), "dfnet": str(dfnet)},
+    }
 
     log("loss-vs-offset curves")
     loc = RunLocalizer(dfnet, nerf_run=nerf)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
-    curves = offset_losses(loc.model, loc.renderer, frames, n_frames=4 if a.quick else 8, n_dirs=2 if a.quick else 3,
-                           render_scale=loc.refine_config.matching.render_scale)
+    curves = offset_losses(
+        loc.model,
+        loc.renderer,
+        frames,
+        n_frames=4 if a.quick else 8,
+        n_dirs=2 if a.quick else 3,
+        render_scale=loc.refine_config.matching.render_scale,
+    )
     mono_upto = 3  # 0.1 m and 5 degrees
     curves["mono_upto"] = mono_upto
     from bench.dm_curves import EXPOSURES
 
-    curves["monotone"] = {kind: all(monotone_prefix(curves[e]["feature per_channel"][kind], mono_upto)
-                                    for e in EXPOSURES) for kind in ("trans", "rot")}
+    curves["monotone"] = {
+        kind: all(monotone_prefix(curves[e]["feature per_channel"][kind], mono_upto) for e in EXPOSURES)
+        for kind in ("trans", "rot")
+    }
     res["curves"] = curves
     plot_curves(curves, curve_png(res))
     res["dfnet"] = {"test": errors_on(dfnet, scene, "test"), "unlabeled": errors_on(dfnet, scene, "unlabeled")}
     res["dfnet_run"] = run_summary(dfnet)
     log(f"DFNet: {res['dfnet']}")
 
-    base = dataclasses.replace(PRESETS["cpu"], minutes=a.minutes, budget_clock=a.clock)
+    base = dataclasses.replace(PRESETS["demo"], minutes=a.minutes, budget_clock=a.clock)
     variants = {
         "feature": (nerf, base),
         "photometric": (nerf, dataclasses.replace(base, matching="photometric")),
@@ -349,8 +452,11 @@ def main() -> None:
     if "nerfw" not in a.skip:
         variants["nerfw"] = (a.nerf_frame or ensure_nerf(scene, work / "nerf-w", "frame", a.nerf_minutes), base)
     names = [n for n in variants if n not in a.skip]
-    todo = [partial(_finetune, dfnet, variants[n][0], scene, work / f"dm-{n}", variants[n][1]) for n in names
-            if not (work / f"dm-{n}" / "metrics.json").exists()]
+    todo = [
+        partial(_finetune, dfnet, variants[n][0], scene, work / f"dm-{n}", variants[n][1])
+        for n in names
+        if not (work / f"dm-{n}" / "metrics.json").exists()
+    ]
     run_side_by_side(todo, threads=1, workers=a.parallel)
     res["finetune"] = {n: finetune_result(work / f"dm-{n}", scene) for n in names}
     for n in names:
@@ -366,10 +472,13 @@ def main() -> None:
     log("done")
 
 
-REFINE_CONFIGS = {"centre 0.01 / 0.01": RefineConfig(lr_rot=0.01, lr_trans=0.01, pivot=False),
-                  "pivot 0.01 / 0.03": RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True),
-                  "pivot 0.01 / 0.03, photometric": RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True,
-                                                                  matching=MatchingConfig(matching="photometric"))}
+REFINE_CONFIGS = {
+    "centre 0.01 / 0.01": RefineConfig(lr_rot=0.01, lr_trans=0.01, pivot=False),
+    "pivot 0.01 / 0.03": RefineConfig(lr_rot=0.01, lr_trans=0.03, pivot=True),
+    "pivot 0.01 / 0.03, photometric": RefineConfig(
+        lr_rot=0.01, lr_trans=0.03, pivot=True, matching=MatchingConfig(matching="photometric")
+    ),
+}
 """The refinement settings compared: the update about the camera centre at the earlier default rates, and
 the pivot update (rotation about the median rendered depth) at the rates that won on 10 frames (of
 centre 0.01 / 0.01, 0.003 / 0.003, 0.01 / 0.1 and pivot 0.01 / 0.01, 0.01 / 0.03, 0.003 / 0.03), with the

@@ -34,6 +34,7 @@ from pathlib import Path
 from bench._report import add_section_args, command_line, heading, machine, table, write_section
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "7scenes-redkitchen-1000"
+SETUP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "dfnet-scene-setup" / "7Scenes" / "redkitchen"
 STAGE_FILE = "bench-stage.json"
 
 
@@ -50,41 +51,160 @@ class Stage:
 def stages(a: argparse.Namespace) -> list[Stage]:
     w, data = a.work, str(a.data)
     out: list[Stage] = []
+    setup = ("--dfnet-setup", str(a.dfnet_setup)) if a.dfnet_setup else ()
     for app in ("histogram", "frame", "none"):
-        steps = a.nerf_steps if app == "histogram" else a.nerf_compare_steps
-        out.append(Stage(f"nerf-{app}", (
-            ("nerf", "train", data, "--out", f"{w}/nerf-{app}", "--preset", "cpu", "--appearance", app,
-             "--steps", str(steps), "--seed", "0"),
-            ("nerf", "eval", f"{w}/nerf-{app}", "--split", "test", "--json")), "eval-test.json"))
-    out.append(Stage("nerf-histogram-compare", (
-        ("nerf", "train", data, "--out", f"{w}/nerf-histogram-compare", "--preset", "cpu", "--appearance",
-         "histogram", "--steps", str(a.nerf_compare_steps), "--seed", "0"),
-        ("nerf", "eval", f"{w}/nerf-histogram-compare", "--split", "test", "--json")), "eval-test.json"))
-    out.append(Stage("retrieval", (("retrieval", data, "--out", f"{w}/retrieval", "--weights", a.weights,
-                                    "--device", "cpu"),), "eval-test.json"))
-    budget = ("--minutes", str(a.budget), "--budget-clock", "process", "--weights", a.weights, "--device", "cpu")
+        out.append(
+            Stage(
+                f"nerf-{app}",
+                (
+                    (
+                        "nerf",
+                        "train",
+                        data,
+                        "--out",
+                        f"{w}/nerf-{app}",
+                        "--preset",
+                        "cpu",
+                        "--appearance",
+                        app,
+                        "--steps",
+                        str(a.nerf_steps),
+                        "--seed",
+                        "0",
+                        *setup,
+                    ),
+                    ("nerf", "eval", f"{w}/nerf-{app}", "--split", "test", "--json"),
+                ),
+                "eval-test.json",
+            )
+        )
+    out.append(
+        Stage(
+            "retrieval",
+            (("retrieval", data, "--out", f"{w}/retrieval", "--weights", a.weights, "--device", "cpu"),),
+            "eval-test.json",
+        )
+    )
+    budget = ("--minutes", str(a.budget), "--budget-clock", "process", "--device", "cpu")
     for s in a.seeds:
-        out.append(Stage(f"baseline-s{s}", (
-            ("train", data, "--out", f"{w}/baseline-s{s}", "--preset", "cpu", "--triplet", "none", "--no-rvs",
-             "--no-render-pairs", "--seed", str(s), "--no-progress", *budget),
-            ("eval", f"{w}/baseline-s{s}", "--json", "--device", "cpu")), "eval-test.json"))
-        out.append(Stage(f"dfnet-s{s}", (
-            ("train", data, "--nerf", f"{w}/nerf-histogram", "--out", f"{w}/dfnet-s{s}", "--preset", "cpu",
-             "--seed", str(s), "--no-progress", *budget),
-            ("eval", f"{w}/dfnet-s{s}", "--json", "--device", "cpu")), "eval-test.json", ("nerf-histogram",)))
+        out.append(
+            Stage(
+                f"baseline-s{s}",
+                (
+                    (
+                        "train",
+                        data,
+                        "--out",
+                        f"{w}/baseline-s{s}",
+                        "--preset",
+                        "cpu",
+                        "--triplet",
+                        "none",
+                        "--no-rvs",
+                        "--no-render-pairs",
+                        "--seed",
+                        str(s),
+                        "--no-progress",
+                        *budget,
+                    ),
+                    ("eval", f"{w}/baseline-s{s}", "--json", "--device", "cpu"),
+                ),
+                "eval-test.json",
+            )
+        )
+        out.append(
+            Stage(
+                f"dfnet-s{s}",
+                (
+                    (
+                        "train",
+                        data,
+                        "--nerf",
+                        f"{w}/nerf-histogram",
+                        "--out",
+                        f"{w}/dfnet-s{s}",
+                        "--preset",
+                        "cpu",
+                        "--seed",
+                        str(s),
+                        "--no-progress",
+                        *budget,
+                    ),
+                    ("eval", f"{w}/dfnet-s{s}", "--json", "--device", "cpu"),
+                ),
+                "eval-test.json",
+                ("nerf-histogram",),
+            )
+        )
     src = f"dfnet-s{a.seeds[0]}"
+    out.append(
+        Stage(
+            "retrieval-dfnet",
+            (
+                (
+                    "retrieval",
+                    data,
+                    "--out",
+                    f"{w}/retrieval-dfnet",
+                    "--descriptor",
+                    "run",
+                    "--dfnet-run",
+                    f"{w}/{src}",
+                    "--device",
+                    "cpu",
+                ),
+            ),
+            "eval-test.json",
+            (src,),
+        )
+    )
     for protocol in ("paper", "clean"):
         unl = f"{data}:test" if protocol == "paper" else data
         for matching in ("feature", "photometric"):
             name = f"dm-{protocol}-{matching}"
-            out.append(Stage(name, (
-                ("finetune", f"{w}/{src}", "--nerf", f"{w}/nerf-histogram", "--unlabeled", unl, "--out",
-                 f"{w}/{name}", "--preset", "cpu", "--protocol", protocol, "--matching", matching, "--minutes",
-                 str(a.finetune_minutes), "--budget-clock", "process", "--device", "cpu", "--no-progress"),
-                ("eval", f"{w}/{name}", "--json", "--device", "cpu")), "eval-test.json", (src, "nerf-histogram")))
+            out.append(
+                Stage(
+                    name,
+                    (
+                        (
+                            "finetune",
+                            f"{w}/{src}",
+                            "--nerf",
+                            f"{w}/nerf-histogram",
+                            "--unlabeled",
+                            unl,
+                            "--out",
+                            f"{w}/{name}",
+                            "--preset",
+                            "cpu",
+                            "--protocol",
+                            protocol,
+                            "--matching",
+                            matching,
+                            "--minutes",
+                            str(a.finetune_minutes),
+                            "--budget-clock",
+                            "process",
+                            "--device",
+                            "cpu",
+                            "--no-progress",
+                        ),
+                        ("eval", f"{w}/{name}", "--json", "--device", "cpu"),
+                    ),
+                    "eval-test.json",
+                    (src, "nerf-histogram"),
+                )
+            )
+    out.append(Stage(f"curves-{src}", (("@curves", f"{w}/{src}", "8", "3"),), "curves.json", (src, "nerf-histogram")))
     for run in (src, "dm-paper-feature", "dm-paper-photometric", "dm-clean-feature", "dm-clean-photometric"):
-        out.append(Stage(f"refine-{run}", (("@refine", f"{w}/{run}", str(a.refine_frames), str(a.refine_steps)),),
-                         "refine.json", (run, "nerf-histogram")))
+        out.append(
+            Stage(
+                f"refine-{run}",
+                (("@refine", f"{w}/{run}", str(a.refine_frames), str(a.refine_steps)),),
+                "refine.json",
+                (run, "nerf-histogram"),
+            )
+        )
     return out
 
 
@@ -100,8 +220,12 @@ def run_stage(st: Stage, work: Path) -> dict:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     rec = {"commands": [], "cpu_s": [], "wall_s": []}
     for cmd in st.commands:
-        argv = ([sys.executable, "-m", "bench.redkitchen", "--refine-one", *cmd[1:]] if cmd[0] == "@refine"
-                else [sys.executable, "-m", "dfnet", *cmd])
+        helper = {"@refine": "--refine-one", "@curves": "--curves-one"}.get(cmd[0])
+        argv = (
+            [sys.executable, "-m", "bench.redkitchen", helper, *cmd[1:]]
+            if helper
+            else [sys.executable, "-m", "dfnet", *cmd]
+        )
         c0, t0 = _children_cpu(), time.monotonic()
         print(f"[redkitchen] {st.name}: {' '.join(argv[2:])}", flush=True)
         res = subprocess.run(argv, env=env, stdout=subprocess.PIPE, text=True, check=False)
@@ -121,8 +245,10 @@ def refine_one(run: Path, n_frames: int, steps: int) -> None:
     from bench.dm import REFINE_CONFIGS, refine_gains
 
     torch.set_num_threads(1)
-    cfgs = {"feature": REFINE_CONFIGS["pivot 0.01 / 0.03"],
-            "photometric": REFINE_CONFIGS["pivot 0.01 / 0.03, photometric"]}
+    cfgs = {
+        "feature": REFINE_CONFIGS["pivot 0.01 / 0.03"],
+        "photometric": REFINE_CONFIGS["pivot 0.01 / 0.03, photometric"],
+    }
     data = json.loads((run / "config.json").read_text())["data"]
     t0 = time.process_time()
     res = refine_gains(run, Path(data), n_frames, (steps,), cfgs)
@@ -132,7 +258,36 @@ def refine_one(run: Path, n_frames: int, steps: int) -> None:
     (out / "refine.json").write_text(json.dumps(res, indent=2) + "\n")
 
 
+def curves_one(run: Path, n_frames: int, n_dirs: int) -> None:
+    """L_dm (both cosine forms) and the photometric loss against pose offset at test frames (paper fig. 5)."""
+    import torch
+
+    from bench.dm_curves import offset_losses
+    from dfnet.data.frames import load_frames
+    from dfnet.data.loading import load_scene
+    from dfnet.localization.localize import RunLocalizer
+
+    torch.set_num_threads(1)
+    t0 = time.process_time()
+    loc = RunLocalizer(run)
+    data = json.loads((run / "config.json").read_text())["data"]
+    frames = load_frames(load_scene(data, normalization=loc.normalization), "test", loc.hw).to(loc.device)
+    res = offset_losses(
+        loc.model,
+        loc.renderer,
+        frames,
+        n_frames=n_frames,
+        n_dirs=n_dirs,
+        render_scale=loc.refine_config.matching.render_scale,
+    )
+    res["cpu_s"] = round(time.process_time() - t0, 1)
+    out = run.parent / f"curves-{run.name}"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "curves.json").write_text(json.dumps(res, indent=2) + "\n")
+
+
 # ---- the section -------------------------------------------------------------------------------------------
+
 
 def _load(work: Path, name: str, file: str = "eval-test.json") -> dict | None:
     p = work / name / file
@@ -158,13 +313,35 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
     from dfnet.evaluation.oracle import oracle_summary
 
     res: dict = {"nerf": {}, "poses": {}, "refine": {}, "cpu_min": {}}
-    for name in ("nerf-histogram", "nerf-frame", "nerf-none", "nerf-histogram-compare"):
-        if (e := _load(work, name)) is not None:
-            steps = json.loads((work / name / "config.json").read_text())["config"].get("steps")
-            res["nerf"][name] = {"psnr": e["psnr"], "ssim": e["ssim"], "n": e["n"], "steps": steps}
+    for p in sorted(work.glob("nerf-*/eval-test.json")):
+        name, e = p.parent.name, json.loads(p.read_text())
+        cfg = json.loads((p.parent / "config.json").read_text())["config"]
+        norm = json.loads((p.parent / "normalization.json").read_text()).get("source", "?")
+        res["nerf"][name] = {
+            "psnr": e["psnr"],
+            "ssim": e["ssim"],
+            "n": e["n"],
+            "steps": cfg.get("steps"),
+            "appearance": cfg.get("appearance"),
+            "normalization": norm,
+        }
+    for p in sorted(work.glob("probe-*/eval-unlabeled.json")):  # recipe probes, scored on sequence3 (not test)
+        cfg = json.loads((p.parent / "config.json").read_text())["config"]
+        m = json.loads((p.parent / "metrics.json").read_text())
+        res.setdefault("probes", {})[p.parent.name] = {
+            **{k: cfg.get(k) for k in ("width_mult", "weights", "lr", "frozen_layers", "cache_frozen", "input_hw")},
+            "cpu_s": m["elapsed_s"],
+            "epochs": m["epochs"],
+            "steps": m["steps"],
+            "unlabeled": json.loads(p.read_text()),
+        }
     res["poses"]["oracle"] = oracle_summary(load_scene(a.data), "test")
-    for name in ["retrieval", *(f"{k}-s{s}" for k in ("baseline", "dfnet") for s in a.seeds),
-                 *(f"dm-{p}-{m}" for p in ("paper", "clean") for m in ("feature", "photometric"))]:
+    for name in [
+        "retrieval",
+        "retrieval-dfnet",
+        *(f"{k}-s{s}" for k in ("baseline", "dfnet") for s in a.seeds),
+        *(f"dm-{p}-{m}" for p in ("paper", "clean") for m in ("feature", "photometric")),
+    ]:
         if (e := _load(work, name)) is not None:
             res["poses"][name] = e
             if name.startswith(("dfnet", "baseline")):
@@ -172,7 +349,9 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
             if name.startswith("dm-"):
                 res["poses"][name]["finetune"] = json.loads((work / name / "metrics.json").read_text())
     for p in sorted(work.glob("refine-*/refine.json")):
-        res["refine"][p.parent.name[len("refine-"):]] = json.loads(p.read_text())
+        res["refine"][p.parent.name[len("refine-") :]] = json.loads(p.read_text())
+    for p in sorted(work.glob("curves-*/curves.json")):
+        res.setdefault("curves", {})[p.parent.name[len("curves-") :]] = json.loads(p.read_text())
     for p in sorted(work.glob(f"*/{STAGE_FILE}")):
         res["cpu_min"][p.parent.name] = _cpu_min(work, p.parent.name)
     return res
@@ -180,47 +359,208 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
 
 def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
     cpu = res["cpu_min"]
-    lines = [heading("Real frames on a CPU: 7-Scenes redkitchen, 1000 frames", a.title), "",
-             f"Command: `{command}` (stages resumed from `{a.work}`; each stage's commands and CPU times are in "
-             f"`docs/bench-{a.section}.json`). Machine: {machine()}; every stage one torch thread, budgets in "
-             "process CPU time (the 2 cores were shared with other jobs, so wall times are longer). "
-             "Data: train = sequence1 (700 frames, 10% held out for DFNet's selection), test = sequence2 "
-             "(200), unlabeled = sequence3 (100). ImageNet VGG16 from `dfnet weights` (the PyPI sdist route).",
-             "", "NeRF-H (`--preset cpu`: grid field at 60x80), test split:", ""]
-    rows = [[name[len("nerf-"):], _fmt(r["steps"], "d"), _fmt(cpu.get(name), ".1f"), f"{r['psnr']:.2f}",
-             f"{r['ssim']:.3f}"] for name, r in res["nerf"].items()]
-    lines += table(["appearance", "steps", "CPU-min (train+eval)", "test PSNR (dB)", "SSIM"], rows)
-    label = {"oracle": "nearest-camera oracle (ground truth)", "retrieval": "retrieval (ImageNet VGG16 pool5)"}
-    lines += ["", f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`, {a.budget} CPU-min each; "
-              f"DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`):", ""]
+    lines = [
+        heading("Real frames on a CPU: 7-Scenes redkitchen, 1000 frames", a.title),
+        "",
+        f"Command: `{command}` (stages resumed from `{a.work}`; each stage's commands and CPU times are in "
+        f"`docs/bench-{a.section}.json`). Machine: {machine()}; every stage one torch thread, budgets in "
+        "process CPU time (the 2 cores were shared with other jobs, so wall times are longer). "
+        "Data: train = sequence1 (700 frames, 10% held out for DFNet's selection), test = sequence2 "
+        "(200), unlabeled = sequence3 (100): chunks of one recording (seq-01), so every test chunk lies "
+        "between training chunks (the oracle row). ImageNet VGG16 from `dfnet weights` (the PyPI sdist "
+        "route). ms/image is wall time on the shared CPU.",
+        "",
+        "NeRF-H (`--preset cpu`: grid field at 60x80), test split:",
+        "",
+    ]
+    rows = [
+        [
+            name,
+            r["appearance"],
+            r["normalization"],
+            _fmt(r["steps"], "d"),
+            _fmt(cpu.get(name), ".1f"),
+            f"{r['psnr']:.2f}",
+            f"{r['ssim']:.3f}",
+        ]
+        for name, r in res["nerf"].items()
+    ]
+    lines += table(
+        ["run", "appearance", "normalisation", "steps", "CPU-min (train+eval)", "test PSNR (dB)", "SSIM"], rows
+    )
+    if res.get("probes"):
+        lines += [
+            "",
+            "Recipe probes (PoseNet-style baseline mode, one seed), scored on sequence3 (held out from "
+            "training; not the test frames). The `cpu` preset is probe-thin-random's network (the cached "
+            "probe had a shorter budget):",
+            "",
+        ]
+        rows = [
+            [
+                name,
+                str(r["width_mult"]),
+                str(r["weights"]).rsplit("/", 1)[-1],
+                str(r["frozen_layers"] or 0),
+                "yes" if r.get("cache_frozen") else "no",
+                f"{r['cpu_s'] / 60:.1f}",
+                str(r["epochs"]),
+                f"{r['unlabeled']['median_t_m']:.3f}",
+                f"{r['unlabeled']['median_r_deg']:.2f}",
+            ]
+            for name, r in res["probes"].items()
+        ]
+        lines += table(
+            [
+                "probe",
+                "width",
+                "weights",
+                "frozen layers",
+                "cached",
+                "CPU-min",
+                "epochs",
+                "seq3 median t (m)",
+                "seq3 median r (deg)",
+            ],
+            rows,
+        )
+    label = {
+        "oracle": "nearest-camera oracle (ground truth, nearest centre)",
+        "retrieval": "retrieval (ImageNet VGG16 pool5)",
+        "retrieval-dfnet": f"retrieval (pool5 of dfnet-s{a.seeds[0]})",
+    }
+    lines += [
+        "",
+        f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`, {a.budget} CPU-min each; "
+        f"DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`):",
+        "",
+    ]
     rows = []
     for name, r in res["poses"].items():
         tr = r.get("train") or r.get("finetune") or {}
-        rows.append([label.get(name, name), f"{r['median_t_m']:.3f}", f"{r['median_r_deg']:.2f}",
-                     f"{r['mean_t_m']:.3f}", f"{r['mean_r_deg']:.2f}", _fmt(r.get("ms_per_image"), ".1f"),
-                     _fmt(tr.get("steps"), "d"), _fmt(cpu.get(name), ".1f")])
-    lines += table(["method", "median t (m)", "median r (deg)", "mean t (m)", "mean r (deg)", "ms/image", "steps",
-                    "CPU-min"], rows)
+        rows.append(
+            [
+                label.get(name, name),
+                f"{r['median_t_m']:.3f}",
+                f"{r['median_r_deg']:.2f}",
+                f"{r['mean_t_m']:.3f}",
+                f"{r['mean_r_deg']:.2f}",
+                _fmt(r.get("ms_per_image"), ".1f"),
+                _fmt(tr.get("steps"), "d"),
+                _fmt(cpu.get(name), ".1f"),
+            ]
+        )
+    lines += table(
+        ["method", "median t (m)", "median r (deg)", "mean t (m)", "mean r (deg)", "ms/image", "steps", "CPU-min"], rows
+    )
     for kind in ("baseline", "dfnet"):
         runs = [res["poses"].get(f"{kind}-s{s}") for s in a.seeds]
         done = [r for r in runs if r is not None]
         if len(done) > 1:
-            lines.append(f"\n{kind} over {len(done)} seeds: mean of the medians {_mean(done, 'median_t_m'):.3f} m / "
-                         f"{_mean(done, 'median_r_deg'):.2f} deg.")
+            lines.append(
+                f"\n{kind} over {len(done)} seeds: mean of the medians {_mean(done, 'median_t_m'):.3f} m / "
+                f"{_mean(done, 'median_r_deg'):.2f} deg."
+            )
     if res["refine"]:
         lines += ["", "Test-time refinement (pivot update, lr 0.01 rad / 0.03 m; evenly spread test frames):", ""]
         rows = []
         for run, r in res["refine"].items():
             for x in r["runs"]:
-                rows.append([run, x["config"], str(r["n_frames"]),
-                             f"{r['before']['median_t_m']:.3f} / {r['before']['median_r_deg']:.2f}", str(x["steps"]),
-                             f"{x['median_t_m']:.3f} / {x['median_r_deg']:.2f}", f"{x['ms_per_image']:.0f}"])
-        lines += table(["run", "matching", "frames", "before (m / deg)", "steps", "after (m / deg)", "ms/image"],
-                       rows)
-    missing = [s.name for s in stages(a) if s.name not in cpu]
+                cpu_ms = 1000 * r["cpu_s"] / (r["n_frames"] * len(r["runs"])) if "cpu_s" in r else None
+                rows.append(
+                    [
+                        run,
+                        x["config"],
+                        str(r["n_frames"]),
+                        f"{r['before']['median_t_m']:.3f} / {r['before']['median_r_deg']:.2f}",
+                        str(x["steps"]),
+                        f"{x['median_t_m']:.3f} / {x['median_r_deg']:.2f}",
+                        f"{x['ms_per_image']:.0f}",
+                        _fmt(cpu_ms, ".0f"),
+                    ]
+                )
+        lines += table(
+            [
+                "run",
+                "matching",
+                "frames",
+                "before (m / deg)",
+                "steps",
+                "after (m / deg)",
+                "ms/image (wall)",
+                "CPU ms/image (both settings' mean)",
+            ],
+            rows,
+        )
+    for run, c in res.get("curves", {}).items():
+        e = c["as captured"]
+        lines += [
+            "",
+            f"Matching losses against pose offset at {c['n_frames']} test frames of {run} (mean over "
+            f"{c['n_dirs']} directions, images as captured; paper fig. 5):",
+            "",
+        ]
+        rows = [[f"{m:g} m", *(f"{e[k]['trans'][i]:.4f}" for k in e)] for i, m in enumerate(c["trans_m"])]
+        rows += [[f"{m:g} deg", *(f"{e[k]['rot'][i]:.4f}" for k in e)] for i, m in enumerate(c["rot_deg"])]
+        lines += table(["offset", *e], rows)
+    lines += ["", "Targets of issue 16 on these runs:", "", *targets(res, a)]
+    missing = [s.name for s in stages(a) if s.name not in cpu and (a.expect is None or s.name in a.expect)]
     if missing:
         lines += ["", f"Not run yet (no result in the work folder): {', '.join(missing)}."]
     return "\n".join(lines)
+
+
+def _check(ok: bool) -> str:
+    return "met" if ok else "**missed**"
+
+
+def targets(res: dict, a: argparse.Namespace) -> list[str]:
+    """The issue's done-when criteria, measured (only those whose runs exist)."""
+    out, nerf, poses = [], res["nerf"], res["poses"]
+    if "nerf-histogram" in nerf:
+        v = nerf["nerf-histogram"]["psnr"]
+        out.append(f"- NeRF-H test PSNR >= 21 dB: {v:.2f} dB, {_check(v >= 21)}.")
+        if "nerf-frame" in nerf:
+            d = v - nerf["nerf-frame"]["psnr"]
+            out.append(f"- histogram - frame >= 1 dB (equal steps): {d:+.2f} dB, {_check(d >= 1)}.")
+    base = [poses[f"baseline-s{s}"] for s in a.seeds if f"baseline-s{s}" in poses]
+    dfn = [poses[f"dfnet-s{s}"] for s in a.seeds if f"dfnet-s{s}" in poses]
+    if base and dfn:
+        rt = _mean(dfn, "median_t_m") / _mean(base, "median_t_m")
+        rr = _mean(dfn, "median_r_deg") / _mean(base, "median_r_deg")
+        out.append(
+            f"- DFNet <= 0.7x baseline ({len(dfn)} / {len(base)} seeds): {rt:.2f}x in translation, {rr:.2f}x "
+            f"in rotation, {_check(rt <= 0.7 and rr <= 0.7)}."
+        )
+    if dfn and "retrieval" in poses:
+        t, rt = _mean(dfn, "median_t_m"), poses["retrieval"]["median_t_m"]
+        out.append(f"- DFNet below retrieval in translation: {t:.3f} m against {rt:.3f} m, {_check(t < rt)}.")
+    src = poses.get(f"dfnet-s{a.seeds[0]}")
+    for protocol, bound in (("paper", 0.6), ("clean", 0.85)):
+        for m in ("feature", "photometric"):
+            r = poses.get(f"dm-{protocol}-{m}")
+            if r is not None and src is not None:
+                ft, fr = r["median_t_m"] / src["median_t_m"], r["median_r_deg"] / src["median_r_deg"]
+                out.append(
+                    f"- DFNet_dm {protocol} ({m}) <= {bound}x DFNet: {ft:.2f}x / {fr:.2f}x, "
+                    f"{_check(ft <= bound and fr <= bound)}."
+                )
+        f, ph = poses.get(f"dm-{protocol}-feature"), poses.get(f"dm-{protocol}-photometric")
+        if f is not None and ph is not None:
+            out.append(
+                f"- feature DFNet_dm ({protocol}) at least as good as photometric in median translation: "
+                f"{f['median_t_m']:.3f} against {ph['median_t_m']:.3f} m, "
+                f"{_check(f['median_t_m'] <= ph['median_t_m'])}."
+            )
+    for run, r in res["refine"].items():
+        if run.startswith("dm-"):
+            for x in r["runs"]:
+                q = x["median_t_m"] / r["before"]["median_t_m"]
+                out.append(
+                    f"- {x['steps']}-step {x['config']} refinement of {run} <= 0.7x its median translation "
+                    f"({r['n_frames']} frames): {q:.2f}x, {_check(q <= 0.7)}."
+                )
+    return out or ["- (no runs yet)"]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -228,18 +568,22 @@ def main(argv: list[str] | None = None) -> None:
     if argv[:1] == ["--refine-one"]:
         refine_one(Path(argv[1]), int(argv[2]), int(argv[3]))
         return
+    if argv[:1] == ["--curves-one"]:
+        curves_one(Path(argv[1]), int(argv[2]), int(argv[3]))
+        return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--work", type=Path, default=Path("bench-out/redkitchen"))
     ap.add_argument("--weights", default="imagenet", help="ImageNet VGG16: imagenet (the cache) or a file")
-    ap.add_argument("--nerf-steps", type=int, default=7000, help="steps of the NeRF-H that DFNet renders with")
-    ap.add_argument("--nerf-compare-steps", type=int, default=2000, help="steps of the appearance comparison")
+    ap.add_argument("--dfnet-setup", default=str(SETUP), help="DFNet's alignment files ('' for automatic)")
+    ap.add_argument("--nerf-steps", type=int, default=3000, help="NeRF-H steps (each appearance conditioning)")
     ap.add_argument("--budget", type=float, default=30.0, help="CPU-minutes of the baseline and of DFNet")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--finetune-minutes", type=float, default=5.0, help="CPU-minutes of each DFNet_dm run")
     ap.add_argument("--refine-frames", type=int, default=20)
     ap.add_argument("--refine-steps", type=int, default=50)
     ap.add_argument("--stages", nargs="*", default=None, help="stages to run (default all; 'none': only write)")
+    ap.add_argument("--expect", nargs="*", default=None, help="stages the section reports as missing (default all)")
     add_section_args(ap, "redkitchen")
     a = ap.parse_args(argv)
     a.work = a.work.resolve()

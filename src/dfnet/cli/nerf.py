@@ -19,19 +19,30 @@ class NerfTrainOptions:
     """Dataset folder."""
     out: Path = arg(help="run folder to write")
     """Run folder."""
-    preset: str = arg("auto", help="named settings to start from (auto: from the dataset and the device)",
-                      choices=Choices("dfnet.training.nerf_config:PRESETS", "auto"))
+    preset: str = arg(
+        "auto",
+        help="named settings to start from (auto: from the dataset and the device)",
+        choices=Choices("dfnet.training.nerf_config:PRESETS", "auto"),
+    )
     """Preset."""
-    field: str | None = arg(None, help="field: fast 'grid' or the official 'mlp' (preset's)",
-                            choices=Choices(f"{_CFG}.field"))
+    field: str | None = arg(
+        None, help="field: fast 'grid' or the official 'mlp' (preset's)", choices=Choices(f"{_CFG}.field")
+    )
     """Field kind."""
     appearance: str | None = arg(None, help="appearance conditioning", choices=Choices(f"{_CFG}.appearance"))
     """Appearance conditioning."""
     mapping: str | None = arg(None, help="histogram mapping", choices=Choices(f"{_CFG}.mapping"))
     """Histogram mapping."""
-    split_rule: str | None = arg(None, help="train/test split: the dataset's files, or a rule (llff: every 8th "
-                                            "frame held out)", choices=Choices(f"{_CFG}.split_rule"))
+    split_rule: str | None = arg(
+        None,
+        help="train/test split: the dataset's files, or a rule (llff: every 8th frame held out)",
+        choices=Choices(f"{_CFG}.split_rule"),
+    )
     """Split rule."""
+    dfnet_setup: str | None = arg(
+        None, help="folder with DFNet's pose_avg_stats.txt and world_setup.json (default: the automatic normalisation)"
+    )
+    """DFNet alignment files."""
     minutes: float | None = arg(None, help="training time budget in minutes")
     """Time budget."""
     steps: int | None = arg(None, help="number of steps (wins over --minutes)")
@@ -62,8 +73,17 @@ def run_train(o: NerfTrainOptions) -> int:
         raise ConfigError(f"--size takes two numbers H W, got {list(o.size)}")
     name = chosen_preset(PRESETS, o.preset, o.data, o.device)
     logging.getLogger(__name__).info("dfnet nerf train: preset %s", name)
-    cfg = preset(PRESETS, name, field=o.field, appearance=o.appearance, mapping=o.mapping, seed=o.seed,
-                 size_hw=o.size, split_rule=o.split_rule)
+    cfg = preset(
+        PRESETS,
+        name,
+        field=o.field,
+        appearance=o.appearance,
+        mapping=o.mapping,
+        seed=o.seed,
+        size_hw=o.size,
+        split_rule=o.split_rule,
+        dfnet_setup=o.dfnet_setup,
+    )
     if o.steps is not None or o.minutes is not None:
         cfg = replace(cfg, steps=o.steps, minutes=o.minutes)
     print(train_nerf(o.data, o.out, cfg, resume=o.resume, force=o.force, device=o.device))
@@ -93,8 +113,10 @@ def run_eval(o: NerfEvalOptions) -> int:
     if o.json:
         print(json.dumps(res))
     else:
-        print(f"{o.split}: PSNR {res['psnr']:.2f} dB  SSIM {res['ssim']:.3f}  {res['fps_80x60']:.1f} fps at 80x60"
-              f"  ({res['n']} frames)")
+        print(
+            f"{o.split}: PSNR {res['psnr']:.2f} dB  SSIM {res['ssim']:.3f}  {res['fps_80x60']:.1f} fps at 80x60"
+            f"  ({res['n']} frames)"
+        )
     return 0
 
 
@@ -121,10 +143,22 @@ def run_render(o: NerfRenderOptions) -> int:
 
 
 COMMANDS = [
-    Command(path=("nerf", "train"), options=NerfTrainOptions, run=run_train,
-            help="train NeRF-H (histogram-assisted NeRF) on a dataset"),
-    Command(path=("nerf", "eval"), options=NerfEvalOptions, run=run_eval,
-            help="PSNR/SSIM of a NeRF-H run on a split, and render speed at 80x60"),
-    Command(path=("nerf", "render"), options=NerfRenderOptions, run=run_render,
-            help="PNG strips: real | render | render with another frame's histogram"),
+    Command(
+        path=("nerf", "train"),
+        options=NerfTrainOptions,
+        run=run_train,
+        help="train NeRF-H (histogram-assisted NeRF) on a dataset",
+    ),
+    Command(
+        path=("nerf", "eval"),
+        options=NerfEvalOptions,
+        run=run_eval,
+        help="PSNR/SSIM of a NeRF-H run on a split, and render speed at 80x60",
+    ),
+    Command(
+        path=("nerf", "render"),
+        options=NerfRenderOptions,
+        run=run_render,
+        help="PNG strips: real | render | render with another frame's histogram",
+    ),
 ]

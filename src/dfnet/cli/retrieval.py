@@ -15,7 +15,8 @@ class RetrievalOptions:
     data: Path = arg(help="dataset folder (its training split is the database)", positional=True)
     out: Path = arg(help="run folder to write (works with dfnet eval, report and export-poses)")
     descriptor: Literal["imagenet", "run"] = arg(
-        "imagenet", help="pooled ImageNet VGG16 features, or the backbone of --dfnet-run")
+        "imagenet", help="pooled ImageNet VGG16 features, or the backbone of --dfnet-run"
+    )
     weights: str = arg("imagenet", help="ImageNet weights: imagenet (torchvision's cache; see dfnet weights) or a file")
     dfnet_run: Path | None = arg(None, help="DFNet run whose backbone gives the descriptor (--descriptor run)")
     size: tuple[int, ...] | None = arg(None, help="image size H W for the ImageNet descriptor (default 120 160)")
@@ -33,9 +34,13 @@ def run_retrieval(o: RetrievalOptions) -> int:
 
     if o.size is not None and len(o.size) != 2:
         raise ConfigError(f"--size takes two numbers H W, got {list(o.size)}")
-    cfg = RetrievalConfig(descriptor=o.descriptor, weights=o.weights,
-                          dfnet_run=None if o.dfnet_run is None else str(Path(o.dfnet_run).resolve()),
-                          split_rule=o.split_rule, **({} if o.size is None else {"input_hw": tuple(o.size)}))
+    cfg = RetrievalConfig(
+        descriptor=o.descriptor,
+        weights=o.weights,
+        dfnet_run=None if o.dfnet_run is None else str(Path(o.dfnet_run).resolve()),
+        split_rule=o.split_rule,
+        **({} if o.size is None else {"input_hw": tuple(o.size)}),
+    )
     dev = pick_device(o.device)
     build_retrieval(o.data, o.out, cfg, device=dev)
     print(format_result(o.out, evaluate_run(o.out, o.split, device=dev)))
@@ -43,6 +48,10 @@ def run_retrieval(o: RetrievalOptions) -> int:
 
 
 COMMANDS = [
-    Command(path=("retrieval",), options=RetrievalOptions, run=run_retrieval,
-            help="retrieval baseline: the pose of the nearest training image by a global descriptor"),
+    Command(
+        path=("retrieval",),
+        options=RetrievalOptions,
+        run=run_retrieval,
+        help="retrieval baseline: the pose of the nearest training image by a global descriptor",
+    ),
 ]

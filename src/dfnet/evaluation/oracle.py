@@ -45,7 +45,8 @@ def nearest_camera(query_world_from_cam: np.ndarray, train_world_from_cam: np.nd
 
 def oracle_errors(scene: Scene, split: str = "test", train_split: str = "train") -> OracleResult:
     """The oracle of ``split`` against the ``train_split`` cameras of ``scene`` (raw metric frame)."""
-    return nearest_camera(scene.world_from_cam_raw[scene.split(split)], scene.world_from_cam_raw[scene.split(train_split)])
+    poses = scene.world_from_cam_raw
+    return nearest_camera(poses[scene.split(split)], poses[scene.split(train_split)])
 
 
 def oracle_summary(scene: Scene, split: str = "test", train_split: str = "train") -> dict:

@@ -67,7 +67,7 @@ def global_descriptors(model: DFNet, images: Tensor, batch: int = 16) -> Tensor:
     model.eval()
     out = []
     for i in range(0, len(images), batch):
-        _, last = model.backbone(imagenet_normalize(images[i:i + batch]), (), run_to_end=True)
+        _, last = model.backbone(imagenet_normalize(images[i : i + batch]), (), run_to_end=True)
         out.append(F.normalize(torch.flatten(F.adaptive_avg_pool2d(last, 1), 1), dim=1))
     return torch.cat(out)
 
@@ -90,8 +90,9 @@ def _model(cfg: RetrievalConfig, device) -> tuple[DFNet, tuple[int, int]]:
     return model.to(device), tuple(cfg.input_hw)
 
 
-def build_retrieval(data: str | Path, out: str | Path, cfg: RetrievalConfig = RetrievalConfig(), *,
-                    device: str | torch.device = "cpu") -> Path:
+def build_retrieval(
+    data: str | Path, out: str | Path, cfg: RetrievalConfig = RetrievalConfig(), *, device: str | torch.device = "cpu"
+) -> Path:
     """Describe the training images of ``data`` and save the database in run folder ``out``."""
     from dfnet.runs import RetrievalRun, write_run
 
@@ -102,14 +103,21 @@ def build_retrieval(data: str | Path, out: str | Path, cfg: RetrievalConfig = Re
     t0 = time.process_time()
     desc = global_descriptors(model, frames.images.to(device), cfg.batch).cpu()
     write_run(RetrievalRun(path=out, config={**cfg.to_dict(), "input_hw": list(hw)}, data=Path(data).resolve()))
-    save_checkpoint(out / "bank.pt", {"descriptors": desc, "names": list(frames.names),
-                                      "world_from_cam_raw": torch.from_numpy(scene.world_from_cam_raw[frames.indices]),
-                                      "cpu_s": time.process_time() - t0})
+    save_checkpoint(
+        out / "bank.pt",
+        {
+            "descriptors": desc,
+            "names": list(frames.names),
+            "world_from_cam_raw": torch.from_numpy(scene.world_from_cam_raw[frames.indices]),
+            "cpu_s": time.process_time() - t0,
+        },
+    )
     return out
 
 
-def predict_retrieval(run: str | Path, split: str = "test", *, device: str | torch.device = "cpu",
-                      split_rule: str | None = None):
+def predict_retrieval(
+    run: str | Path, split: str = "test", *, device: str | torch.device = "cpu", split_rule: str | None = None
+):
     """:class:`dfnet.evaluation.predictions.Predictions` of ``split``: each frame gets its nearest training pose."""
     from dfnet.evaluation.predictions import Predictions
     from dfnet.runs import load_run
@@ -125,5 +133,10 @@ def predict_retrieval(run: str | Path, split: str = "test", *, device: str | tor
     seconds = time.perf_counter() - t0
     pred = bank["world_from_cam_raw"][idx].numpy().astype(np.float64)
     gt = np.asarray(scene.world_from_cam_raw[frames.indices], dtype=np.float64)
-    return Predictions(names=frames.names, world_from_cam=pred, gt=gt, ms_per_image=1000.0 * seconds / len(frames),
-                       outdoor=scene.outdoor)
+    return Predictions(
+        names=frames.names,
+        world_from_cam=pred,
+        gt=gt,
+        ms_per_image=1000.0 * seconds / len(frames),
+        outdoor=scene.outdoor,
+    )

@@ -161,65 +161,28 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
 
     def make(resume: bool) -> dict:
         if not (scene / "TrainSplit.txt").is_file():
-            make_scene(
-                scene,
-                height=cfg.height,
-                width=cfg.width,
-                n_train=cfg.n_train,
-                n_test=cfg.n_test,
-                n_unlabeled=cfg.n_unlabeled,
-                unlabeled_walk=cfg.unlabeled_walk,
-                overwrite=True,
-            )
+            sizes = {"height": cfg.height, "width": cfg.width, "n_train": cfg.n_train, "n_test": cfg.n_test}
+            make_scene(scene, **sizes, n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, overwrite=True)
         return {"path": str(scene)}
 
     def maps_and_baseline(resume: bool) -> dict:
         together = side_by_side_possible(device)
+
+        def job(train, *args, run: Path):
+            return partial(
+                train, *args, resume=_resumable(run, resume), device=device, progress=progress and not together
+            )
+
         # a NeRF run writes model.pt at every periodic checkpoint, so only its own resume knows whether it is
         # done (resuming a finished one returns at once); a DFNet run's metrics.json also ends an interrupted run
-        jobs = [
-            partial(
-                train_nerf,
-                scene,
-                nerf,
-                nerf_cfg,
-                resume=_resumable(nerf, resume),
-                device=device,
-                progress=progress and not together,
-            )
-        ]
+        jobs = [job(train_nerf, scene, nerf, nerf_cfg, run=nerf)]
         if not _finished(base):
-            jobs.append(
-                partial(
-                    train_dfnet,
-                    scene,
-                    None,
-                    base,
-                    baseline_cfg,
-                    resume=_resumable(base, resume),
-                    device=device,
-                    progress=progress and not together,
-                )
-            )
+            jobs.append(job(train_dfnet, scene, None, base, baseline_cfg, run=base))
         if cfg.nerfw_steps > 0:  # last: on CPU it waits for a free core
-            jobs.append(
-                partial(
-                    train_nerf,
-                    scene,
-                    nerfw,
-                    nerfw_cfg,
-                    resume=_resumable(nerfw, resume),
-                    device=device,
-                    progress=progress and not together,
-                )
-            )
+            jobs.append(job(train_nerf, scene, nerfw, nerfw_cfg, run=nerfw))
         run_side_by_side(jobs, threads=1, workers=2 if together else 1)
-        return {
-            "nerf": str(nerf),
-            "baseline": str(base),
-            "nerf_w": str(nerfw) if cfg.nerfw_steps > 0 else None,
-            "side_by_side": together,
-        }
+        nerf_w = str(nerfw) if cfg.nerfw_steps > 0 else None
+        return {"nerf": str(nerf), "baseline": str(base), "nerf_w": nerf_w, "side_by_side": together}
 
     def dfnet_stage(resume: bool) -> dict:
         train_dfnet(scene, nerf, dfn, apr, resume=_resumable(dfn, resume), device=device, progress=progress)

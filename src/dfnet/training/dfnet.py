@@ -97,8 +97,9 @@ def _pairs(t: DfnetTraining, bar: Progress) -> torch.Tensor:
 
 
 def _refresh_rvs(renderer, d: TrainData, cfg: DfnetConfig, g: torch.Generator) -> None:
-    poses = perturb_poses(d.poses.double().cpu(), trans_max=cfg.rvs_trans, rot_max_deg=cfg.rvs_rot_deg,
-                          d_max=cfg.rvs_d_max, generator=g).to(d.poses)
+    poses = perturb_poses(
+        d.poses.double().cpu(), trans_max=cfg.rvs_trans, rot_max_deg=cfg.rvs_rot_deg, d_max=cfg.rvs_d_max, generator=g
+    ).to(d.poses)
     d.rvs_poses = poses
     d.rvs_images = render_views(renderer, poses, d.intrinsics, d.hist, cfg.input_hw, cfg.render_hw, cfg.render_batch)
 
@@ -133,8 +134,13 @@ class DfnetTraining:
 
 def _save(t: DfnetTraining) -> None:
     payload: dict[str, Any] = {
-        "model": t.model.state_dict(), "optimizer": t.opt.state_dict(), "scheduler": t.sched.state_dict(),
-        "loop": t.st.to_dict(), "generator": t.gen.get_state(), "rng": rng_state(), "config": t.cfg.to_dict(),
+        "model": t.model.state_dict(),
+        "optimizer": t.opt.state_dict(),
+        "scheduler": t.sched.state_dict(),
+        "loop": t.st.to_dict(),
+        "generator": t.gen.get_state(),
+        "rng": rng_state(),
+        "config": t.cfg.to_dict(),
     }
     if t.data.rvs_images is not None:
         payload["rvs_images"], payload["rvs_poses"] = t.data.rvs_images.cpu(), t.data.rvs_poses.cpu()
@@ -143,11 +149,19 @@ def _save(t: DfnetTraining) -> None:
 
 def _write_folder(out: Path, data, nerf_run, cfg: DfnetConfig, scene, frames, tr, va) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    write_run(DfnetRun(path=out, config=cfg.to_dict(), data=Path(data).resolve(),
-                       nerf=None if nerf_run is None else Path(nerf_run).resolve()))
+    write_run(
+        DfnetRun(
+            path=out,
+            config=cfg.to_dict(),
+            data=Path(data).resolve(),
+            nerf=None if nerf_run is None else Path(nerf_run).resolve(),
+        )
+    )
     scene.normalization.save(out / "normalization.json")
-    atomic_write_json(out / "split.json", {"rule": cfg.split_rule, "train": [frames.names[i] for i in tr],
-                                           "val": [frames.names[i] for i in va]})
+    atomic_write_json(
+        out / "split.json",
+        {"rule": cfg.split_rule, "train": [frames.names[i] for i in tr], "val": [frames.names[i] for i in va]},
+    )
 
 
 def _restore(t: DfnetTraining) -> None:
@@ -177,12 +191,25 @@ def _setup(data, nerf_run, out: Path, cfg: DfnetConfig, resuming: bool, renderer
         _write_folder(out, data, nerf_run, cfg, scene, frames, tr, va)
     torch.manual_seed(cfg.seed)
     model = sync_batchnorm(build_dfnet(cfg.arch, cfg.weights).to(device), ctx)
-    for p in model.backbone.features[:cfg.frozen_layers].parameters():  # CPU preset: early blocks stay ImageNet's
+    for p in model.backbone.features[: cfg.frozen_layers].parameters():  # CPU preset: early blocks stay ImageNet's
         p.requires_grad_(False)
     opt = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
     sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=cfg.plateau_factor, patience=cfg.plateau_patience)
-    t = DfnetTraining(out, cfg, ctx, renderer, model, opt, sched, torch.Generator().manual_seed(cfg.seed), d,
-                      (f.images[va], f.world_from_cam_apr[va]), [frames.names[i] for i in tr], len(va), LoopState())
+    t = DfnetTraining(
+        out,
+        cfg,
+        ctx,
+        renderer,
+        model,
+        opt,
+        sched,
+        torch.Generator().manual_seed(cfg.seed),
+        d,
+        (f.images[va], f.world_from_cam_apr[va]),
+        [frames.names[i] for i in tr],
+        len(va),
+        LoopState(),
+    )
     if resuming:
         _restore(t)
     return t
@@ -217,7 +244,7 @@ def _batches(t: DfnetTraining, loop: Loop) -> tuple[dict[str, float], int, bool]
     Returns the summed loss terms, the number of batches done and whether the time ran out."""
     st, bsz, sums, first, over = t.st, t.batch_size, {}, t.st.batch, False
     for b in range(st.batch, t.n_batches):
-        idx = st.perm[b * bsz:(b + 1) * bsz].to(t.ctx.device)
+        idx = st.perm[b * bsz : (b + 1) * bsz].to(t.ctx.device)
         for k, v in train_step(t.model, t.opt, t.data, idx, t.cfg, t.ctx, st.steps).items():
             sums[k] = sums.get(k, 0.0) + v
         st.steps += 1
@@ -245,25 +272,51 @@ def _epoch(t: DfnetTraining, loop: Loop) -> str | None:
     if st.batch >= t.n_batches:
         st.epoch, st.batch = st.epoch + 1, 0
     last = st.history[-1]
-    loop.bar.set_postfix(loss=f"{last.get('train_total', float('nan')):.4f}",
-                         val=f"{last.get('val_loss', float('nan')):.4f}")
+    loop.bar.set_postfix(
+        loss=f"{last.get('train_total', float('nan')):.4f}", val=f"{last.get('val_loss', float('nan')):.4f}"
+    )
     return "early stop" if stopping else "time budget" if out_of_time else None
 
 
 def _finish(t: DfnetTraining, reason: str) -> None:
     st = t.st
-    metrics = {"stop_reason": reason, "epochs": st.epoch, "steps": st.steps, "elapsed_s": st.elapsed_s,
-               "render_s": st.render_s, "best_val_loss": st.best_val, "best_epoch": st.best_epoch,
-               "n_train": len(t.names), "n_val": t.n_val, "device": str(t.ctx.device)}
+    metrics = {
+        "stop_reason": reason,
+        "epochs": st.epoch,
+        "steps": st.steps,
+        "elapsed_s": st.elapsed_s,
+        "render_s": st.render_s,
+        "best_val_loss": st.best_val,
+        "best_epoch": st.best_epoch,
+        "n_train": len(t.names),
+        "n_val": t.n_val,
+        "device": str(t.ctx.device),
+    }
     atomic_write_json(t.out / "metrics.json", metrics)
     atomic_write_json(t.out / "history.json", st.history)
-    log.info("DFNet training stopped (%s) after %d epochs, %d steps, %.1f s (%.1f s rendering); best val %.5f",
-             reason, st.epoch, st.steps, st.elapsed_s, st.render_s, st.best_val)
+    log.info(
+        "DFNet training stopped (%s) after %d epochs, %d steps, %.1f s (%.1f s rendering); best val %.5f",
+        reason,
+        st.epoch,
+        st.steps,
+        st.elapsed_s,
+        st.render_s,
+        st.best_val,
+    )
 
 
-def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
-                config: DfnetConfig = PRESETS["7scenes"], resume: bool = False, *, force: bool = False,
-                renderer=None, device: str | torch.device | None = None, progress: bool = True) -> Path:
+def train_dfnet(
+    data: str | Path,
+    nerf_run: str | Path | None,
+    out: str | Path,
+    config: DfnetConfig = PRESETS["7scenes"],
+    resume: bool = False,
+    *,
+    force: bool = False,
+    renderer=None,
+    device: str | torch.device | None = None,
+    progress: bool = True,
+) -> Path:
     """Train DFNet (or the baseline) on ``data``'s training split; returns the run folder ``out``.
 
     ``renderer`` overrides ``load_nerf(nerf_run)`` (tests); ``nerf_run`` may be None when neither render
@@ -283,8 +336,9 @@ def train_dfnet(data: str | Path, nerf_run: str | Path | None, out: str | Path,
     t = _setup(data, nerf_run, out, cfg, resuming, renderer, ctx)
     budget = Budget(epochs=cfg.epochs, minutes=cfg.minutes, clock=cfg.budget_clock)
     reason = "epochs"
-    with Loop(budget, ctx, elapsed=t.st.elapsed_s, checkpoint_seconds=cfg.checkpoint_every_s,
-              progress=progress, desc="dfnet") as loop:
+    with Loop(
+        budget, ctx, elapsed=t.st.elapsed_s, checkpoint_seconds=cfg.checkpoint_every_s, progress=progress, desc="dfnet"
+    ) as loop:
         loop.bar.update(t.st.steps, t.st.epoch, t.st.elapsed_s)
         if cfg.render_pairs:
             _render_pairs(t, loop)

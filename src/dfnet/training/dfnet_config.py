@@ -128,8 +128,7 @@ class DfnetConfig(Config):
 
 PRESETS: dict[str, DfnetConfig] = {
     "7scenes": DfnetConfig(),
-    "cambridge": DfnetConfig(input_hw=(240, 427), render_hw=(60, 106), rvs_trans=3.0, rvs_rot_deg=7.5,
-                             rvs_d_max=1.0),
+    "cambridge": DfnetConfig(input_hw=(240, 427), render_hw=(60, 106), rvs_trans=3.0, rvs_rot_deg=7.5, rvs_d_max=1.0),
     # CPU preset: the same VGG16 topology at a quarter of the channels (feature heads at 1/8: 8 -> 16),
     # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (ImageNet
     # weights exist only for the full width: synthetic-imagenet below), schedules scaled to the few tens of
@@ -138,15 +137,30 @@ PRESETS: dict[str, DfnetConfig] = {
     # minutes), RVS refreshed every 5 epochs, and exposure jitter of +-1 stop (the test and unlabeled
     # sequences are shot at exposures outside the training range). The measurements behind these choices:
     # docs/benchmarks.md, "Measurements behind the defaults".
-    "synthetic": DfnetConfig(arch=DFNetArch(width_mult=0.25, adapt_channels=8, feature_channels=16),
-                             weights="random", input_hw=(60, 80), render_hw=(30, 40), triplet_distance="paper",
-                             lr=5e-4, exposure_jitter=1.0, rvs_every=5, rvs_trans=0.3, rvs_rot_deg=20.0,
-                             plateau_patience=10, early_stop_patience=40, epochs=400, minutes=2.0,
-                             checkpoint_every_s=30.0),
+    "synthetic": DfnetConfig(
+        arch=DFNetArch(width_mult=0.25, adapt_channels=8, feature_channels=16),
+        weights="random",
+        input_hw=(60, 80),
+        render_hw=(30, 40),
+        triplet_distance="paper",
+        lr=5e-4,
+        exposure_jitter=1.0,
+        rvs_every=5,
+        rvs_trans=0.3,
+        rvs_rot_deg=20.0,
+        plateau_patience=10,
+        early_stop_patience=40,
+        epochs=400,
+        minutes=2.0,
+        checkpoint_every_s=30.0,
+    ),
 }
 # The CPU preset with the exact VGG16 (and the paper's 64 / 128 feature-head channels), for ImageNet weights:
 # torchvision's cache, or a local file via --weights (bench.imagenet_vgg16 makes one on a machine that
 # reaches PyPI only). The paper's rate 1e-4: the 5e-4 above is for random init. Much slower per step than
 # the synthetic preset (docs/benchmarks.md, "Measurements behind the defaults").
 PRESETS["synthetic-imagenet"] = PRESETS["synthetic"].override(arch=DFNetArch(), weights="imagenet", lr=1e-4)
-
+# Real data without a GPU: the synthetic preset's network and schedule with the budget in this process's CPU
+# time (a shared machine then changes only the wall time). On real 7-Scenes frames it beat the exact VGG16 from
+# ImageNet weights (early blocks frozen) at an equal CPU budget (docs/benchmarks.md, section redkitchen).
+PRESETS["cpu"] = PRESETS["synthetic"].override(budget_clock="process", minutes=4.0)

@@ -68,14 +68,28 @@ class FinetuneConfig(Config):
 # matching loss but raised the pose errors or diverged (docs/benchmarks.md, "Measurements behind the defaults").
 PRESETS: dict[str, FinetuneConfig] = {
     "paper": FinetuneConfig(epochs=2001, patience=200, holdout_every=10, max_holdout=64),
-    "cpu": FinetuneConfig(minutes=1.5, select_every=20),
+    "demo": FinetuneConfig(minutes=1.5, select_every=20),
+    "cpu": FinetuneConfig(minutes=1.0, budget_clock="process", select_every=20),
     "quick": FinetuneConfig(minutes=0.25, max_holdout=4),
 }
-"""Named settings: 'paper' (the official schedule), 'cpu' (the synthetic-scene demo), 'quick' (tests)."""
+"""Named settings: 'paper' (the official schedule), 'demo' (the synthetic-scene demo, wall-clock budget),
+'cpu' (real data without a GPU: a CPU-time budget, so a shared machine changes only the wall time), 'quick'
+(tests)."""
 
 
-RESUME_FIXED = ("matching", "cosine", "levels", "render_scale", "protocol", "paper_skip", "lr", "batch_size",
-                "holdout_every", "max_holdout", "seed")
+RESUME_FIXED = (
+    "matching",
+    "cosine",
+    "levels",
+    "render_scale",
+    "protocol",
+    "paper_skip",
+    "lr",
+    "batch_size",
+    "holdout_every",
+    "max_holdout",
+    "seed",
+)
 """Options a resumed fine-tuning must keep (the budget, its clock and the checkpoint timer may change)."""
 
 
@@ -86,8 +100,9 @@ def resume_changes(saved: FinetuneConfig, config: FinetuneConfig) -> list[str]:
 
 def matching_config(config: FinetuneConfig) -> MatchingConfig:
     """The matching part of a fine-tuning config (shared with test-time refinement)."""
-    return MatchingConfig(matching=config.matching, cosine=config.cosine, levels=tuple(config.levels),
-                          render_scale=config.render_scale)
+    return MatchingConfig(
+        matching=config.matching, cosine=config.cosine, levels=tuple(config.levels), render_scale=config.render_scale
+    )
 
 
 def with_budget(config: FinetuneConfig, minutes: float | None, epochs: int | None) -> FinetuneConfig:

@@ -67,8 +67,11 @@ def _rays(frames: Frames, normalization, device) -> dict[str, Tensor]:
 
 def _lr(config: NerfTrainConfig, step: int, progress: float, n_images: int) -> float:
     if config.lr_schedule == "official":
-        epoch = step // max(1, n_images) if config.ray_sampling == "image" else step * config.rays_per_step // (
-            max(1, n_images) * 1536)
+        epoch = (
+            step // max(1, n_images)
+            if config.ray_sampling == "image"
+            else step * config.rays_per_step // (max(1, n_images) * 1536)
+        )
         return config.lr * 0.1 ** (epoch / (config.lrate_decay * 1000))
     return config.lr * (config.lr_final / config.lr) ** min(1.0, max(0.0, progress))
 
@@ -92,8 +95,16 @@ def _render_loss(field, rays, idx, norm, step, config, g, ctx: DistContext):
     shards = config.jitter_shards
     if shards == 1:
         img = rays["image"][idx]
-        out_r = field.render(rays["origins"][idx], rays["dirs"][idx], rays["hist"][img], img, near=norm.near,
-                             far=norm.far, perturb=True, generator=g)
+        out_r = field.render(
+            rays["origins"][idx],
+            rays["dirs"][idx],
+            rays["hist"][img],
+            img,
+            near=norm.near,
+            far=norm.far,
+            perturb=True,
+            generator=g,
+        )
         return field.loss(out_r, rays["rgb"][idx], step)
     per_rank = shards // ctx.world_size
     losses, terms = [], {}
@@ -101,8 +112,16 @@ def _render_loss(field, rays, idx, norm, step, config, g, ctx: DistContext):
         part = idx.chunk(shards)[k]
         gk = torch.Generator(device=idx.device).manual_seed(_shard_seed(config.seed, step, k))
         img = rays["image"][part]
-        out_r = field.render(rays["origins"][part], rays["dirs"][part], rays["hist"][img], img, near=norm.near,
-                             far=norm.far, perturb=True, generator=gk)
+        out_r = field.render(
+            rays["origins"][part],
+            rays["dirs"][part],
+            rays["hist"][img],
+            img,
+            near=norm.near,
+            far=norm.far,
+            perturb=True,
+            generator=gk,
+        )
         loss_k, terms_k = field.loss(out_r, rays["rgb"][part], step)
         losses.append(loss_k)
         for name, v in terms_k.items():
@@ -138,13 +157,23 @@ class NerfTraining:
 
 
 def _save(t: NerfTraining) -> None:
-    save_checkpoint(t.run / "checkpoint.pt", {
-        "stage": "nerf", "field_spec": t.spec, "model": t.field.state_dict(), "optimizer": t.opt.state_dict(),
-        "step": t.state.step, "elapsed": t.state.elapsed, "rng": rng_state(), "generator": t.gen.get_state(),
-        "config": t.config.to_dict(),
-    })
-    save_checkpoint(t.run / "model.pt", {"stage": "nerf", "field_spec": t.spec, "model": t.field.state_dict(),
-                                         "step": t.state.step})
+    save_checkpoint(
+        t.run / "checkpoint.pt",
+        {
+            "stage": "nerf",
+            "field_spec": t.spec,
+            "model": t.field.state_dict(),
+            "optimizer": t.opt.state_dict(),
+            "step": t.state.step,
+            "elapsed": t.state.elapsed,
+            "rng": rng_state(),
+            "generator": t.gen.get_state(),
+            "config": t.config.to_dict(),
+        },
+    )
+    save_checkpoint(
+        t.run / "model.pt", {"stage": "nerf", "field_spec": t.spec, "model": t.field.state_dict(), "step": t.state.step}
+    )
 
 
 def budget(config: NerfTrainConfig) -> Budget:
@@ -154,8 +183,9 @@ def budget(config: NerfTrainConfig) -> Budget:
     return Budget(steps=config.steps) if config.steps is not None else Budget(minutes=config.minutes)
 
 
-def _resolve(run: Path, config: NerfTrainConfig, resuming: bool,
-             ctx: DistContext) -> tuple[NerfTrainConfig, dict | None]:
+def _resolve(
+    run: Path, config: NerfTrainConfig, resuming: bool, ctx: DistContext
+) -> tuple[NerfTrainConfig, dict | None]:
     """The config to train with (the saved one when resuming, with the new budget) and the checkpoint."""
     ckpt = None
     if resuming:
@@ -166,14 +196,16 @@ def _resolve(run: Path, config: NerfTrainConfig, resuming: bool,
     if config.jitter_shards == 1 and ctx.enabled:
         config = dataclasses.replace(config, jitter_shards=ctx.world_size)
     if config.jitter_shards % ctx.world_size or config.rays_per_step % config.jitter_shards:
-        raise ConfigError(f"jitter_shards {config.jitter_shards} must be a multiple of the {ctx.world_size} "
-                          f"processes and divide rays_per_step {config.rays_per_step}")
+        raise ConfigError(
+            f"jitter_shards {config.jitter_shards} must be a multiple of the {ctx.world_size} "
+            f"processes and divide rays_per_step {config.rays_per_step}"
+        )
     return config, ckpt
 
 
 def _setup(data, run: Path, config: NerfTrainConfig, ckpt: dict | None, ctx: DistContext) -> NerfTraining:
     """Frames, run folder, field, optimiser and generator, restored from ``ckpt`` when resuming."""
-    scene = apply_split_rule(load_scene(data), config.split_rule)
+    scene = apply_split_rule(load_scene(data, dfnet_setup=config.dfnet_setup), config.split_rule)
     hw = training_hw(scene, config)
     frames = load_frames(scene, config.split, hw)
     norm = scene.normalization
@@ -182,15 +214,25 @@ def _setup(data, run: Path, config: NerfTrainConfig, ckpt: dict | None, ctx: Dis
         norm.save(run / "normalization.json")
         write_run(NerfRun(path=run, config=config.to_dict(), data=Path(data).resolve(), hw=hw))
     torch.manual_seed(config.seed)
-    spec = ckpt["field_spec"] if ckpt else {
-        "field": config.field, "appearance": config.appearance, "mapping": config.resolved_mapping(),
-        "n_bins": int(frames.histograms.shape[1]), "n_frames": len(frames),
-        "aabb": scene_box(scene, frames, norm).tolist(), "grid": dataclasses.asdict(config.grid), "hw": list(hw),
-        "transient_at_test": config.transient_at_test,
-    }
+    spec = (
+        ckpt["field_spec"]
+        if ckpt
+        else {
+            "field": config.field,
+            "appearance": config.appearance,
+            "mapping": config.resolved_mapping(),
+            "n_bins": int(frames.histograms.shape[1]),
+            "n_frames": len(frames),
+            "aabb": scene_box(scene, frames, norm).tolist(),
+            "grid": dataclasses.asdict(config.grid),
+            "hw": list(hw),
+            "transient_at_test": config.transient_at_test,
+        }
+    )
     field = build_field(spec).to(ctx.device)
-    opt = torch.optim.Adam(field.parameters(), lr=config.lr, betas=(0.9, 0.999),
-                           eps=1e-15 if config.field == "grid" else 1e-8)
+    opt = torch.optim.Adam(
+        field.parameters(), lr=config.lr, betas=(0.9, 0.999), eps=1e-15 if config.field == "grid" else 1e-8
+    )
     g = torch.Generator(device=ctx.device).manual_seed(config.seed)
     state = NerfState()
     if ckpt:
@@ -200,8 +242,9 @@ def _setup(data, run: Path, config: NerfTrainConfig, ckpt: dict | None, ctx: Dis
         g.set_state(ckpt["generator"])
         state = NerfState(int(ckpt["step"]), float(ckpt["elapsed"]))
         log.info("%s: resuming at step %d (%.0f s trained)", run, state.step, state.elapsed)
-    return NerfTraining(run, config, ctx, field, opt, g, spec, _rays(frames, norm, ctx.device), norm, len(frames),
-                        hw[0] * hw[1], state)
+    return NerfTraining(
+        run, config, ctx, field, opt, g, spec, _rays(frames, norm, ctx.device), norm, len(frames), hw[0] * hw[1], state
+    )
 
 
 def _step(t: NerfTraining, progress: float) -> dict[str, Tensor]:
@@ -213,8 +256,10 @@ def _step(t: NerfTraining, progress: float) -> dict[str, Tensor]:
     loss, terms = _render_loss(t.field, t.rays, idx, t.norm, st.step, c, t.gen, ctx)
     loss_all = all_reduce_sum(loss.detach(), ctx) / ctx.world_size  # every rank sees the same mean loss
     if not torch.isfinite(loss_all):
-        raise TrainingDiverged(f"{t.run}: non-finite NeRF loss at step {st.step} "
-                               f"({ {k: float(v.detach()) for k, v in terms.items()} }); last good checkpoint kept")
+        raise TrainingDiverged(
+            f"{t.run}: non-finite NeRF loss at step {st.step} "
+            f"({ {k: float(v.detach()) for k, v in terms.items()} }); last good checkpoint kept"
+        )
     t.opt.zero_grad(set_to_none=True)
     loss.backward()
     average_gradients(t.field.parameters(), ctx)
@@ -223,8 +268,16 @@ def _step(t: NerfTraining, progress: float) -> dict[str, Tensor]:
     return terms
 
 
-def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRESETS["synthetic"], resume: bool = False,
-               *, force: bool = False, device: str | torch.device | None = None, progress: bool = True) -> Path:
+def train_nerf(
+    data: str | Path,
+    out: str | Path,
+    config: NerfTrainConfig = PRESETS["synthetic"],
+    resume: bool = False,
+    *,
+    force: bool = False,
+    device: str | torch.device | None = None,
+    progress: bool = True,
+) -> Path:
     """Train NeRF-H on the ``config.split`` frames of the dataset at ``data``; returns the run folder.
 
     With ``resume`` the run's saved config and state are used (only ``steps``/``minutes`` are taken from
@@ -237,8 +290,9 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
     t = _setup(data, run, config, ckpt, ctx)
     b, mse_avg = budget(config), None
     t.field.train()
-    with Loop(b, ctx, elapsed=t.state.elapsed, checkpoint_seconds=config.checkpoint_seconds, progress=progress,
-              desc="nerf") as loop:
+    with Loop(
+        b, ctx, elapsed=t.state.elapsed, checkpoint_seconds=config.checkpoint_seconds, progress=progress, desc="nerf"
+    ) as loop:
         while not loop.done(steps=t.state.step):
             frac = b.fractions(t.state.step, 0, t.state.elapsed)["steps" if b.steps is not None else "time"]
             terms = _step(t, frac)
@@ -252,6 +306,12 @@ def train_nerf(data: str | Path, out: str | Path, config: NerfTrainConfig = PRES
     if ctx.is_main:
         _save(t)
     barrier(ctx)
-    log.info("%s: NeRF-H %s trained %d steps in %.0f s%s", run, config.field, t.state.step, t.state.elapsed,
-             " (stopped by signal)" if loop.stopped else "")
+    log.info(
+        "%s: NeRF-H %s trained %d steps in %.0f s%s",
+        run,
+        config.field,
+        t.state.step,
+        t.state.elapsed,
+        " (stopped by signal)" if loop.stopped else "",
+    )
     return run

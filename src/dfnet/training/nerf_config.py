@@ -65,6 +65,8 @@ class NerfTrainConfig(Config):
     """Split the field is trained on."""
     split_rule: SplitRule = "files"
     """How the scene's 'train'/'test' splits are made (:mod:`dfnet.data.splits`): its split files, or a rule."""
+    dfnet_setup: str | None = None
+    """Folder with DFNet's ``pose_avg_stats.txt`` + ``world_setup.json`` (None: the automatic normalisation)."""
     grid: GridFieldConfig = dc_field(default_factory=GridFieldConfig)
     """Sizes and regulariser weights of the grid field."""
     transient_at_test: bool = True
@@ -83,8 +85,17 @@ class NerfTrainConfig(Config):
         return super().override(**changes)
 
 
-_OFFICIAL = dict(field="mlp", size_hw=None, downscale=4, rays_per_step=1536, ray_sampling="image", lr=5e-4,
-                 lr_schedule="official", minutes=None, mapping="lookup")
+_OFFICIAL = dict(
+    field="mlp",
+    size_hw=None,
+    downscale=4,
+    rays_per_step=1536,
+    ray_sampling="image",
+    lr=5e-4,
+    lr_schedule="official",
+    minutes=None,
+    mapping="lookup",
+)
 
 PRESETS: dict[str, NerfTrainConfig] = {
     "synthetic": NerfTrainConfig(lr=2e-2, lr_final=2e-3, grid=GridFieldConfig(view_dirs=False)),
@@ -93,8 +104,9 @@ PRESETS: dict[str, NerfTrainConfig] = {
     # Real frames on a CPU: the synthetic preset's grid field at 60x80 with a step budget instead of a
     # wall-clock one (a shared CPU then changes nothing but the time it takes). The budget and what it reached
     # on 7-Scenes redkitchen: docs/benchmarks.md, section redkitchen.
-    "cpu": NerfTrainConfig(lr=2e-2, lr_final=2e-3, grid=GridFieldConfig(view_dirs=False), size_hw=(60, 80),
-                           steps=7000, minutes=None),
+    "cpu": NerfTrainConfig(
+        lr=2e-2, lr_final=2e-3, grid=GridFieldConfig(view_dirs=False), size_hw=(60, 80), steps=3000, minutes=None
+    ),
 }
 """Named presets: 'synthetic' (CPU, the embedded scene at 60x80, grid field); 'cpu' (real data without a GPU:
 the same field for a fixed number of steps); '7scenes' and 'cambridge' (the paper: df = 4, the official MLP,
@@ -104,4 +116,3 @@ of a 1000-frame sequence, set ``steps``/``minutes`` for less)."""
 
 MLP_OPTIMISER = dict(lr=5e-4, lr_final=5e-5, lr_schedule="exp")
 """Learning rates used when a grid preset is switched to the MLP field (grid rates make the MLP diverge)."""
-

@@ -243,6 +243,15 @@ class UnlabeledSequence:
     transient_fraction: float
 
 
+def _frame_record(name: str, gain: float, gamma: float, tr, i: int) -> dict:
+    """scene.json's entry for frame ``i``: its exposure and, when it has one, its transient occluder."""
+    rec = {"name": name, "gain": round(float(gain), 6), "gamma": round(float(gamma), 6), "transient": bool(tr.flags[i])}
+    if tr.flags[i]:
+        rec["transient_center_cam"] = [round(float(x), 6) for x in tr.offset_cam[i]]
+        rec["transient_radius"] = round(float(tr.radius[i]), 6)
+    return rec
+
+
 def _build(
     root: Path,
     height: int,
@@ -293,23 +302,7 @@ def _build(
             "log2_gain_range": [float(np.log2(gains).min()), float(np.log2(gains).max())],
             "gamma_range": [float(gammas.min()), float(gammas.max())],
             "transient_fraction": float(tr.flags.mean()),
-            "frames": [
-                {
-                    "name": f"{folder}/frame-{i:06d}",
-                    "gain": round(float(gains[i]), 6),
-                    "gamma": round(float(gammas[i]), 6),
-                    "transient": bool(tr.flags[i]),
-                    **(
-                        {
-                            "transient_center_cam": [round(float(x), 6) for x in tr.offset_cam[i]],
-                            "transient_radius": round(float(tr.radius[i]), 6),
-                        }
-                        if tr.flags[i]
-                        else {}
-                    ),
-                }
-                for i in range(n)
-            ],
+            "frames": [_frame_record(f"{folder}/frame-{i:06d}", gains[i], gammas[i], tr, i) for i in range(n)],
         }
     d = nearest_distances(centres["test"], centres["train"])
     return {
