@@ -4,9 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
-from dfnet.cli.args import arg
+from dfnet.cli.args import Choices, arg
 from dfnet.cli.main import Command
 
 
@@ -14,13 +13,17 @@ from dfnet.cli.main import Command
 class RetrievalOptions:
     data: Path = arg(help="dataset folder (its training split is the database)", positional=True)
     out: Path = arg(help="run folder to write (works with dfnet eval, report and export-poses)")
-    descriptor: Literal["imagenet", "run"] = arg(
-        "imagenet", help="pooled ImageNet VGG16 features, or the backbone of --dfnet-run"
+    descriptor: str = arg(
+        "imagenet",
+        help="pooled ImageNet VGG16 features, or the backbone of --dfnet-run",
+        choices=Choices("dfnet.evaluation.retrieval:Descriptor"),
     )
     weights: str = arg("imagenet", help="ImageNet weights: imagenet (torchvision's cache; see dfnet weights) or a file")
     dfnet_run: Path | None = arg(None, help="DFNet run whose backbone gives the descriptor (--descriptor run)")
     size: tuple[int, ...] | None = arg(None, help="image size H W for the ImageNet descriptor (default 120 160)")
-    split_rule: Literal["files", "even-odd"] = arg("files", help="train/test split of the dataset")
+    split_rule: str = arg(
+        "files", help="train/test split of the dataset", choices=Choices("dfnet.data.splits:SplitRule")
+    )
     split: str = arg("test", help="split to evaluate after building the database")
     device: str | None = arg(None, help="cpu, cuda, cuda:1 (default: CUDA when present)")
 
