@@ -90,39 +90,33 @@ def _shard_seed(seed: int, step: int, shard: int) -> int:
     return ((seed * 1_000_003 + step) * 4099 + shard) % (2**63)
 
 
+def _rays_loss(field, rays, idx, norm, step, g):
+    """NeRF-H's loss and its terms on the rays ``idx``, rendered with jitter drawn from ``g``."""
+    img = rays["image"][idx]
+    out = field.render(
+        rays["origins"][idx],
+        rays["dirs"][idx],
+        rays["hist"][img],
+        img,
+        near=norm.near,
+        far=norm.far,
+        perturb=True,
+        generator=g,
+    )
+    return field.loss(out, rays["rgb"][idx], step)
+
+
 def _render_loss(field, rays, idx, norm, step, config, g, ctx: DistContext):
     """This rank's loss for the global ray batch ``idx`` (mean over its jitter shards) and its terms."""
     shards = config.jitter_shards
     if shards == 1:
-        img = rays["image"][idx]
-        out_r = field.render(
-            rays["origins"][idx],
-            rays["dirs"][idx],
-            rays["hist"][img],
-            img,
-            near=norm.near,
-            far=norm.far,
-            perturb=True,
-            generator=g,
-        )
-        return field.loss(out_r, rays["rgb"][idx], step)
+        return _rays_loss(field, rays, idx, norm, step, g)
     per_rank = shards // ctx.world_size
     losses, terms = [], {}
     for k in range(ctx.rank * per_rank, (ctx.rank + 1) * per_rank):
         part = idx.chunk(shards)[k]
         gk = torch.Generator(device=idx.device).manual_seed(_shard_seed(config.seed, step, k))
-        img = rays["image"][part]
-        out_r = field.render(
-            rays["origins"][part],
-            rays["dirs"][part],
-            rays["hist"][img],
-            img,
-            near=norm.near,
-            far=norm.far,
-            perturb=True,
-            generator=gk,
-        )
-        loss_k, terms_k = field.loss(out_r, rays["rgb"][part], step)
+        loss_k, terms_k = _rays_loss(field, rays, part, norm, step, gk)
         losses.append(loss_k)
         for name, v in terms_k.items():
             terms[name] = terms.get(name, 0) + v / per_rank
