@@ -27,7 +27,8 @@ def settings(cfg: DemoConfig) -> str:
         f"{cfg.n_train} training frames at {cfg.height}x{cfg.width}; NeRF-H {cfg.nerf_steps} steps (then the "
         f"frame-code NeRF-W, {cfg.nerfw_steps} steps) on one core beside the baseline (at most "
         f"{cfg.baseline_epochs} epochs, early stop on validation); DFNet {cfg.dfnet_epochs} epochs on both "
-        f"cores; DFNet_dm {cfg.finetune_epochs} epochs; refinement {cfg.refine_steps} steps; unlabeled walk "
+        f"cores; DFNet_dm {cfg.finetune_epochs} epochs; refinement {cfg.refine_steps} steps of "
+        f"{cfg.refine_matching} matching; unlabeled walk "
         f"'{cfg.unlabeled_walk}'. Test sequence of the synthetic room ({cfg.n_test} frames). Every budget is "
         "a count of steps or epochs, never a time"
     )

@@ -1,9 +1,10 @@
 """The synthetic room and a real scene side by side: camera coverage, image statistics, the oracle.
 
-    python -m bench.scene_stats [--synthetic DIR] [--real ../shared/data/7scenes-redkitchen-1000]
+    python -m bench.scene_stats [--synthetic DIR] [--also LABEL DIR] [--real ../shared/data/7scenes-redkitchen-1000]
                                 [--hw 120 160] [--work /tmp/bench-scene-stats]
 
-Without ``--synthetic`` the room is made with the demo's sizes (``DEMO_PRESETS['full']``) in ``--work``.
+Without ``--synthetic`` the room is made with the demo's sizes (``DEMO_PRESETS['full']``) in ``--work``;
+``--also LABEL DIR`` adds a column for another scene (such as a room an earlier version made).
 For each scene, measured on its own splits (test and unlabeled against train), in metres and degrees:
 
 - camera coverage: each query camera's distance to the nearest training camera centre, and the angle
@@ -112,7 +113,7 @@ MODELS = ("baseline", "retrieval", "dfnet")
 def model_errors(label: str) -> dict | None:
     """Test medians [t, r, seeds] of the baseline, retrieval and DFNet from the first saved section for this
     scene (the mean over seeds where it has several), if any."""
-    for name, res in load_results(list(MODEL_SECTIONS[label])).items():
+    for name, res in load_results(list(MODEL_SECTIONS.get(label, ()))).items():
         results = res.get("poses") or res.get("results") or (res.get("runs") or [{}])[0].get("results") or {}
         out: dict = {}
         for key in MODELS:
@@ -223,6 +224,14 @@ def main(argv: list[str] | None = None) -> None:
         help="a `dfnet make-scene` folder (default: made here with the demo's sizes)",
     )
     ap.add_argument("--real", type=Path, default=REAL, help="a 7-Scenes-layout scene with train/test splits")
+    ap.add_argument(
+        "--also",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("LABEL", "DIR"),
+        help="another scene shown as a column after the room (e.g. a room made by an earlier version)",
+    )
     ap.add_argument("--hw", type=int, nargs=2, default=(120, 160), help="image-statistics resolution (H W)")
     ap.add_argument("--work", type=Path, default=Path("/tmp/bench-scene-stats"))
     ap.add_argument("--note", default=None, help="findings printed under the table (default: the last run's)")
@@ -246,7 +255,11 @@ def main(argv: list[str] | None = None) -> None:
                 overwrite=True,
             )
     hw = tuple(a.hw)
-    scenes = {"synthetic room": scene_stats(synthetic, hw), "redkitchen": scene_stats(a.real, hw)}
+    scenes = {
+        "synthetic room": scene_stats(synthetic, hw),
+        **{label: scene_stats(Path(folder), hw) for label, folder in a.also},
+        "redkitchen": scene_stats(a.real, hw),
+    }
     note = a.note if a.note is not None else load_results([a.section]).get(a.section, {}).get("note", "")
     res = {"hw": list(hw), "scenes": scenes, "models": {k: model_errors(k) for k in scenes}, "note": note}
     md = markdown(res, command_line("bench.scene_stats", argv, drop=("--work", "--note")), a.title, note)

@@ -116,7 +116,8 @@ def collect_results(run: RunInfo, split: str) -> list[MethodResult]:
         label = run.label
         refine = metrics.get("refine")
         if isinstance(refine, int) and refine > 0:
-            label += f" + {refine}-step refinement"
+            kind = metrics.get("refine_matching")
+            label += f" + {refine}-step {kind} refinement" if kind else f" + {refine}-step refinement"
         elif suffix:
             label += f" + {suffix.strip('-_')}"
         pred = run.path / f"predictions-{split}{suffix}.txt"

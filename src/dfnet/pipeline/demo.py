@@ -2,20 +2,19 @@
 
 Stages: generate the scene; train NeRF-H, a short frame-code NeRF-W (for the report's render comparison)
 and the PoseNet-style baseline, which needs no renders (on CPU side by side, one core and one thread
-each); train DFNet, which needs NeRF-H, with the whole machine; fine-tune DFNet_dm on the scene's
-unlabeled sequence (the ``clean`` protocol); evaluate every model on the test sequence, DFNet and
-DFNet_dm also with test-time refinement; write the report. The baseline is not refined: its feature heads
-are never trained (no feature loss), so matching its features against renders measures nothing.
+each); train DFNet, which needs NeRF-H, with the whole machine (one process, two threads: faster here than
+two processes splitting each batch); fine-tune DFNet_dm on the scene's unlabeled sequence (the ``clean``
+protocol); evaluate every model on the test sequence, DFNet and DFNet_dm also with test-time refinement
+(the matching kind and step count chosen by ``python -m bench.demo_refine``); write the report. The
+baseline is not refined: its feature heads are never trained (no feature loss), so matching its features
+against renders measures nothing.
 
 Every stage stops on a count, never on a clock: NeRF-H and NeRF-W on optimiser steps, the baseline, DFNet
 and DFNet_dm on epochs (the baseline and DFNet also stop early on their validation loss, which is as
 deterministic as the rest). So one machine prints the same numbers on every run, whatever else it is
-doing and however the side-by-side jobs are scheduled (each job has its own seeds and one thread); only
+doing and however the side-by-side jobs are scheduled (each job has its own seeds and thread count); only
 the wall-clock times, which are reported, change. The counts are calibrated so that the 'full' preset
 takes at most 10 minutes of pipeline on 2 CPU cores (docs/benchmarks.md, section demo, has the times).
-
-The baseline and DFNet get about the same training time: on CPU the baseline has one core beside NeRF-H
-and DFNet both (DFNet is on the critical path: it waits for NeRF-H, and DFNet_dm waits for it).
 """
 
 from __future__ import annotations
@@ -46,7 +45,7 @@ class DemoConfig(Config):
     """Training frames. Fewer than a 7-Scenes sequence's 1000, so that the trainings run enough epochs within
     the demo's time; a sparse map is also where random view synthesis pays (docs/benchmarks.md,
     "Measurements behind the defaults")."""
-    n_test: int = 100
+    n_test: int = 80
     """Test frames (the evaluated sequence)."""
     n_unlabeled: int = 100
     """Unlabeled frames DFNet_dm fine-tunes on."""
@@ -54,20 +53,23 @@ class DemoConfig(Config):
     """Walk of the unlabeled sequence DFNet_dm fine-tunes on (``make_scene``'s ``unlabeled_walk``): 'test'
     covers the test frames' area, 'route' is another revisit of the training route (docs/benchmarks.md,
     sections dm-ceiling and demo-unl-test)."""
-    nerf_steps: int = 4000
+    nerf_steps: int = 1800
     """NeRF-H optimiser steps (on CPU on one core, beside the baseline)."""
-    nerfw_steps: int = 600
+    nerfw_steps: int = 150
     """Steps of the frame-code NeRF-W shown beside NeRF-H in the report (0: skip it); on CPU it takes the
     first core that frees up."""
-    baseline_epochs: int = 90
+    baseline_epochs: int = 27
     """Epochs of the PoseNet-style baseline (fewer when its validation loss stays flat for the preset's
-    ``early_stop_patience`` epochs); about DFNet's training time, on one core."""
-    dfnet_epochs: int = 30
+    ``early_stop_patience`` epochs), on one core beside NeRF-H: about as long as NeRF-H's steps take."""
+    dfnet_epochs: int = 18
     """DFNet epochs (render pairs, triplet mining and random view synthesis, refreshed every ``rvs_every``)."""
-    finetune_epochs: int = 3
+    finetune_epochs: int = 2
     """DFNet_dm epochs over the unlabeled frames that are not held out for checkpoint selection."""
     refine_steps: int = 10
     """Test-time refinement steps per image."""
+    refine_matching: Literal["feature", "photometric"] = "photometric"
+    """What test-time refinement matches: 'feature' (L_dm) or 'photometric' (RGB); chosen by
+    ``python -m bench.demo_refine`` (docs/benchmarks.md, section ``demo-refine``)."""
     report_renders: bool = True
     """Make the render, feature-map, L_dm and RVS figures."""
 
@@ -94,7 +96,8 @@ pipeline at toy size)."""
 
 
 def _eval_keys(m: dict) -> dict:
-    return {k: m[k] for k in ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "n", "ms_per_image")}
+    keys = ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "n", "ms_per_image", "refine_matching")
+    return {k: m[k] for k in keys if k in m}
 
 
 def _resumable(run_dir: Path, resume: bool) -> bool:
@@ -106,18 +109,26 @@ def _finished(apr_run: Path) -> bool:
     return metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
 
 
-def _evaluate_all(runs: dict[str, Path], refine_steps: int, device: str | None) -> dict:
+def _evaluate_all(runs: dict[str, Path], cfg: DemoConfig, device: str | None) -> dict:
     """Evaluate every run on the test split, all but the baseline also refined; label -> metrics."""
     from dfnet.evaluation.run_eval import evaluate_run
 
     evals: dict[str, tuple[Path, int]] = {}  # label -> (run, refinement steps), in the table's order
     for label, run_dir in runs.items():
         evals[label] = (run_dir, 0)
-        if label != "baseline" and refine_steps > 0:
-            evals[f"{label}+refine{refine_steps}"] = (run_dir, refine_steps)
+        if label != "baseline" and cfg.refine_steps > 0:
+            evals[f"{label}+refine{cfg.refine_steps}"] = (run_dir, cfg.refine_steps)
     slow_first = sorted(evals, key=lambda label: -evals[label][1])  # so that two workers finish together
     jobs = [
-        partial(evaluate_run, evals[label][0], "test", refine=evals[label][1], device=device) for label in slow_first
+        partial(
+            evaluate_run,
+            evals[label][0],
+            "test",
+            refine=evals[label][1],
+            refine_matching=cfg.refine_matching if evals[label][1] else None,
+            device=device,
+        )
+        for label in slow_first
     ]
     done = run_side_by_side(jobs, threads=1, workers=2 if side_by_side_possible(device) else 1)
     got = dict(zip(slow_first, done, strict=True))
@@ -128,14 +139,14 @@ def _estimates(cfg: DemoConfig) -> dict[str, float]:
     """Rough seconds per stage on 2 CPU cores, for the progress line's ETA only (nothing stops on them)."""
     px = (cfg.height * cfg.width) / (120 * 160)
     train = cfg.n_train * 0.9  # the rest is held out for validation
-    nerf_s = 0.04 * (cfg.nerf_steps + cfg.nerfw_steps)
-    baseline_s = 0.009 * train * cfg.baseline_epochs * 0.6  # it usually stops early
+    nerf_s = 0.08 * cfg.nerf_steps  # a grid step on one core, beside the baseline
+    baseline_s = 0.018 * train * cfg.baseline_epochs + 0.08 * cfg.nerfw_steps  # then NeRF-W on that core
     return {
-        "scene": 2 + 10 * px * (cfg.n_train + cfg.n_test + cfg.n_unlabeled) / 500,
-        "nerf": 10 + max(nerf_s, baseline_s),
-        "apr": 10 + 0.027 * train * cfg.dfnet_epochs,
-        "dfnet_dm": 10 + 0.1 * cfg.n_unlabeled * cfg.finetune_epochs,
-        "eval": 10 + 0.05 * px * cfg.n_test * cfg.refine_steps,
+        "scene": 2 + 25 * px * (cfg.n_train + cfg.n_test + cfg.n_unlabeled) / 500,
+        "nerf": 5 + max(nerf_s, baseline_s),
+        "apr": 5 + 0.046 * train * cfg.dfnet_epochs,
+        "dfnet_dm": 5 + 0.09 * cfg.n_unlabeled * cfg.finetune_epochs,
+        "eval": 5 + 0.07 * px * cfg.n_test * cfg.refine_steps,
         "report": 10,
     }
 
@@ -195,7 +206,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         return {"path": str(dm)}
 
     def evaluate(resume: bool) -> dict:
-        return _evaluate_all({"baseline": base, "dfnet": dfn, "dfnet_dm": dm}, cfg.refine_steps, device)
+        return _evaluate_all({"baseline": base, "dfnet": dfn, "dfnet_dm": dm}, cfg, device)
 
     def report(resume: bool) -> dict:
         runs = [base, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_steps > 0 else [])
@@ -241,6 +252,9 @@ def summary_table(results: dict[str, dict], oracle: dict | None = None) -> str:
         lines.append(
             f"{name:<22} {m['median_t_m']:>12.3f} {m['median_r_deg']:>14.2f} {100 * m['acc']['5cm_5deg']:>8.1f}% {ms}"
         )
+    kinds = sorted({m["refine_matching"] for m in results.values() if m.get("refine_matching")})
+    if kinds:
+        lines.append(f"(+refineN: N steps of test-time {' / '.join(kinds)} matching from the model's prediction)")
     return "\n".join(lines)
 
 

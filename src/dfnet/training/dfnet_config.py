@@ -132,11 +132,10 @@ PRESETS: dict[str, DfnetConfig] = {
     # CPU preset: the same VGG16 topology at a quarter of the channels (feature heads at 1/8: 8 -> 16),
     # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (ImageNet
     # weights exist only for the full width: synthetic-imagenet below), schedules scaled to the few tens of
-    # epochs CPU minutes allow, RVS over +-0.3 m / +-20 deg (the synthetic test walk leaves the training one
-    # by more than 7-Scenes' does), learning rate 5e-4 (from random init the paper's 1e-4 under-fits in CPU
-    # minutes), RVS refreshed every 5 epochs, and exposure jitter of +-1 stop (the test and unlabeled
-    # sequences are shot at exposures outside the training range). The measurements behind these choices:
-    # docs/benchmarks.md, "Measurements behind the defaults".
+    # epochs CPU minutes allow, the paper's 7-Scenes RVS ranges (+-0.2 m / +-10 deg), learning rate 5e-4 (from
+    # random init the paper's 1e-4 under-fits in CPU minutes), RVS refreshed every 5 epochs, and exposure jitter
+    # of +-1 stop (the test and unlabeled sequences are shot at exposures outside the training range). The
+    # measurements behind these choices: docs/benchmarks.md, "Measurements behind the defaults".
     "synthetic": DfnetConfig(
         arch=DFNetArch(width_mult=0.25, adapt_channels=8, feature_channels=16),
         weights="random",
@@ -146,8 +145,6 @@ PRESETS: dict[str, DfnetConfig] = {
         lr=5e-4,
         exposure_jitter=1.0,
         rvs_every=5,
-        rvs_trans=0.3,
-        rvs_rot_deg=20.0,
         plateau_patience=10,
         early_stop_patience=40,
         epochs=400,

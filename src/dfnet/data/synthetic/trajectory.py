@@ -1,11 +1,11 @@
 """Smooth hand-held-like camera paths through the room (numpy, float64).
 
 A path is a Lissajous curve in the horizontal plane with a slow height oscillation; the camera yaws
-around the room several times along it (so the training views see every wall from many places) with
-small pitch and roll wobbles. The test and unlabeled sequences re-walk that route (:class:`Revisit`):
-they keep near it, as a second visit of a mapped room does, but never repeat a training pose. Poses are
-camera-to-world with OpenCV axes (x right, y down, z forward) in the world frame of
-:mod:`dfnet.data.synthetic.layout` (z up).
+along it (a steady turn plus a wobble) with small pitch and roll wobbles. The training route faces one
+side of the room and sweeps its yaw about that direction, as a 7-Scenes sequence mostly looks one way.
+The test and unlabeled sequences re-walk that route (:class:`Revisit`): they keep near it, as a second
+visit of a mapped room does, but never repeat a training pose. Poses are camera-to-world with OpenCV
+axes (x right, y down, z forward) in the world frame of :mod:`dfnet.data.synthetic.layout` (z up).
 """
 
 from __future__ import annotations
@@ -155,8 +155,12 @@ def follow_path(
     return _route_poses(u, route, _phases(route_rng), lead_offsets(t_lead) + offsets(t))
 
 
-TRAIN_PATH = PathSpec(freq=(4, 5), amp=(1.3, 0.95), turns=7.0)
-"""The training sequence: a wide Lissajous covering the free floor, seven turns."""
+TRAIN_PATH = PathSpec(freq=(2, 3), amp=(1.0, 0.6), turns=0.0, yaw_wobble_deg=35.0)
+"""The training sequence: a Lissajous over the middle of the floor, facing one way (drawn from the seed) with
+a +-35 deg yaw sweep. Like 7-Scenes redkitchen's training frames, its cameras look mostly one way (the length
+of their mean optical axis is about 0.9); the earlier route turned seven times, looked every way (0.21) and
+left the PoseNet-style baseline at 4.5x the nearest-camera oracle's test error, against 1.6x on redkitchen
+(docs/benchmarks.md, section ``scene-stats``)."""
 TEST_VISIT = Revisit(offset_m=0.13, height_m=0.065, yaw_deg=6.0, pitch_deg=3.0)
 """The test sequence: the training route walked again, up to ~0.18 m and ~8 deg off it. Chosen so that its
 cameras are as far from the nearest training camera, in position and in angle, as 7-Scenes redkitchen's test
