@@ -62,7 +62,8 @@ def _chain(scene: Path, root: Path, two: bool) -> list[dict]:
         },
         # DFNet: Adam turns the noise-level gradients of parameters whose true gradient is zero (the conv biases
         # before BatchNorm, the BatchNorm biases under the triplet distance) into +-lr steps, so the weights are
-        # compared under SGD, whose update is linear in the gradient. Batch 4: at batch 2 the roll is a swap and
+        # compared under SGD, whose update is linear in the gradient (at lr 0.01: at 0.05 three steps grew the float
+        # noise between the runs to 5e-4 in the final weights). Batch 4: at batch 2 the roll is a swap and
         # two mining scores tie exactly, so float noise would pick the triplet.
         {
             "stage": "dfnet",
@@ -70,7 +71,7 @@ def _chain(scene: Path, root: Path, two: bool) -> list[dict]:
             "nerf": str(nerf),
             "out": str(dfnet),
             "sgd": True,
-            "config": {"checkpoint_every_s": 1e9, "lr": 0.05, "batch_size": 4, "val_fraction": 0.25, "epochs": 3},
+            "config": {"checkpoint_every_s": 1e9, "lr": 0.01, "batch_size": 4, "val_fraction": 0.25, "epochs": 3},
         },
     ]
 
