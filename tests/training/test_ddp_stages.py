@@ -141,4 +141,5 @@ def test_finetune_two_processes_match_one(runs):
     moved = max(float(update[0][k].abs().max()) for k in keys)
     diff = max(float((update[0][k] - update[1][k]).abs().max()) for k in keys)
     print(f"finetune 1 vs 2 processes: max abs update difference {diff:.3g} (fine-tuning moved weights {moved:.3g})")
-    assert moved > 1e-5 and diff < 1e-3 * moved
+    # float noise between the runs is 0.1% of the update here; a 2-process bug (say a gradient not averaged) is ~50%
+    assert moved > 1e-5 and diff < 1e-2 * moved
