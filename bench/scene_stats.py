@@ -239,21 +239,9 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     synthetic = a.synthetic
     if synthetic is None:
-        from dfnet.data.synthetic import make_scene
-        from dfnet.pipeline.demo import DEMO_PRESETS
+        from dfnet.pipeline.demo import DEMO_PRESETS, demo_scene
 
-        cfg, synthetic = DEMO_PRESETS["full"], a.work / "room"
-        if not (synthetic / "TrainSplit.txt").is_file():
-            make_scene(
-                synthetic,
-                height=cfg.height,
-                width=cfg.width,
-                n_train=cfg.n_train,
-                n_test=cfg.n_test,
-                n_unlabeled=cfg.n_unlabeled,
-                unlabeled_walk=cfg.unlabeled_walk,
-                overwrite=True,
-            )
+        synthetic = demo_scene(a.work / "room", DEMO_PRESETS["full"])
     hw = tuple(a.hw)
     scenes = {
         "synthetic room": scene_stats(synthetic, hw),

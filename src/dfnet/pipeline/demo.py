@@ -151,9 +151,18 @@ def _estimates(cfg: DemoConfig) -> dict[str, float]:
     }
 
 
+def demo_scene(scene: Path, cfg: DemoConfig) -> Path:
+    """The demo's synthetic scene in ``scene``, made with ``cfg``'s sizes unless a finished one is there."""
+    from dfnet.data.synthetic import make_scene
+
+    if not (scene / "TrainSplit.txt").is_file():
+        sizes = {"height": cfg.height, "width": cfg.width, "n_train": cfg.n_train, "n_test": cfg.n_test}
+        make_scene(scene, **sizes, n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, overwrite=True)
+    return scene
+
+
 def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
     from dfnet.config import preset
-    from dfnet.data.synthetic import make_scene
     from dfnet.evaluation.report import write_report
     from dfnet.training.dfnet import train_dfnet
     from dfnet.training.dfnet_config import PRESETS as DFNET_PRESETS
@@ -171,10 +180,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     ft_cfg = dataclasses.replace(preset(FT_PRESETS, "demo"), epochs=cfg.finetune_epochs, minutes=None)
 
     def make(resume: bool) -> dict:
-        if not (scene / "TrainSplit.txt").is_file():
-            sizes = {"height": cfg.height, "width": cfg.width, "n_train": cfg.n_train, "n_test": cfg.n_test}
-            make_scene(scene, **sizes, n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, overwrite=True)
-        return {"path": str(scene)}
+        return {"path": str(demo_scene(scene, cfg))}
 
     def maps_and_baseline(resume: bool) -> dict:
         together = side_by_side_possible(device)
