@@ -3,7 +3,8 @@
     python -m bench.scene_stats [--synthetic DIR] [--also LABEL DIR] [--real ../shared/data/7scenes-redkitchen-1000]
                                 [--hw 120 160] [--work /tmp/bench-scene-stats]
 
-Without ``--synthetic`` the room is made with the demo's sizes (``DEMO_PRESETS['full']``) in ``--work``;
+Without ``--synthetic`` the room is made afresh with the demo's sizes (``DEMO_PRESETS['full']``) in ``--work``
+(a room left there by an earlier version of the generator is replaced, never measured);
 ``--also LABEL DIR`` adds a column for another scene (such as a room an earlier version made).
 For each scene, measured on its own splits (test and unlabeled against train), in metres and degrees:
 
@@ -25,6 +26,7 @@ when their results files (docs/bench-SECTION.json) exist. Writes section ``scene
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from pathlib import Path
 
@@ -241,6 +243,7 @@ def main(argv: list[str] | None = None) -> None:
     if synthetic is None:
         from dfnet.pipeline.demo import DEMO_PRESETS, demo_scene
 
+        shutil.rmtree(a.work / "room", ignore_errors=True)
         synthetic = demo_scene(a.work / "room", DEMO_PRESETS["full"])
     hw = tuple(a.hw)
     scenes = {
