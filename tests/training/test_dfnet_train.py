@@ -152,6 +152,8 @@ def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
                 "--no-render-pairs",
                 "--triplet",
                 "none",
+                "--triplet-weight",
+                "0.5",
                 "--no-progress",
             ]
         )
@@ -159,6 +161,7 @@ def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
     )
     cfg = json.loads((run / "config.json").read_text())["config"]
     assert cfg["minutes"] is None and cfg["epochs"] == 1 and cfg["width_mult"] == 0.25
+    assert cfg["triplet_weight"] == 0.5
     assert main(["eval", str(run), "--json"]) == 0
     out = capsys.readouterr().out
     result = json.loads(out[out.index("{") :])

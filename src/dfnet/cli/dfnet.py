@@ -34,6 +34,7 @@ class TrainOptions:
     triplet_distance: str | None = arg(
         None, help="triplet distance (dfnet.training.losses)", choices=Choices(f"{_CFG}.triplet_distance")
     )
+    triplet_weight: float | None = arg(None, help="weight of the feature loss in eq. 5 (the official code: 1)")
     rvs: bool | None = arg(None, help="random view synthesis")
     render_pairs: bool | None = arg(None, help="train on NeRF-H renders at the training poses too")
     minutes: float | None = arg(None, help="wall-clock budget in minutes, rendering included (across resumes)")
@@ -72,6 +73,7 @@ def run_train(o: TrainOptions) -> int:
         "weights",
         "triplet",
         "triplet_distance",
+        "triplet_weight",
         "rvs",
         "render_pairs",
         "epochs",

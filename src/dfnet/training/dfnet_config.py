@@ -133,15 +133,18 @@ PRESETS: dict[str, DfnetConfig] = {
     # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (ImageNet
     # weights exist only for the full width: synthetic-imagenet below), schedules scaled to the few tens of
     # epochs CPU minutes allow, the paper's 7-Scenes RVS ranges (+-0.2 m / +-10 deg), learning rate 5e-4 (from
-    # random init the paper's 1e-4 under-fits in CPU minutes), RVS refreshed every 5 epochs, and exposure jitter
-    # of +-1 stop (the test and unlabeled sequences are shot at exposures outside the training range). The
-    # measurements behind these choices: docs/benchmarks.md, "Measurements behind the defaults".
+    # random init the paper's 1e-4 under-fits in CPU minutes), the feature loss at weight 0.03 (at the official 1
+    # it slows the pose regression of this thin random-init backbone; chosen on held-out frames), RVS refreshed
+    # every 5 epochs, and exposure jitter of +-1 stop (the test and unlabeled sequences are shot at exposures
+    # outside the training range). The measurements behind these choices: docs/benchmarks.md, "Measurements
+    # behind the defaults".
     "synthetic": DfnetConfig(
         arch=DFNetArch(width_mult=0.25, adapt_channels=8, feature_channels=16),
         weights="random",
         input_hw=(60, 80),
         render_hw=(30, 40),
         triplet_distance="paper",
+        triplet_weight=0.03,
         lr=5e-4,
         exposure_jitter=1.0,
         rvs_every=5,
