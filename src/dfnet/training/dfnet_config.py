@@ -157,9 +157,12 @@ PRESETS: dict[str, DfnetConfig] = {
 }
 # The CPU preset with the exact VGG16 (and the paper's 64 / 128 feature-head channels), for ImageNet weights:
 # torchvision's cache, or a local file via --weights (bench.imagenet_vgg16 makes one on a machine that
-# reaches PyPI only). The paper's rate 1e-4: the 5e-4 above is for random init. Much slower per step than
-# the synthetic preset (docs/benchmarks.md, "Measurements behind the defaults").
-PRESETS["synthetic-imagenet"] = PRESETS["synthetic"].override(arch=DFNetArch(), weights="imagenet", lr=1e-4)
+# reaches PyPI only). The paper's rate 1e-4 and feature-loss weight 1: the 5e-4 and 0.03 above are for the thin
+# random-init network. Much slower per step than the synthetic preset (docs/benchmarks.md, "Measurements behind
+# the defaults").
+PRESETS["synthetic-imagenet"] = PRESETS["synthetic"].override(
+    arch=DFNetArch(), weights="imagenet", lr=1e-4, triplet_weight=1.0
+)
 # Real data without a GPU: the synthetic preset's network and schedule with the budget in this process's CPU
 # time (a shared machine then changes only the wall time). On real 7-Scenes frames it beat the exact VGG16 from
 # ImageNet weights (early blocks frozen) at an equal CPU budget (docs/benchmarks.md, section redkitchen).
