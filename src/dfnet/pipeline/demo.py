@@ -96,8 +96,8 @@ pipeline at toy size)."""
 
 
 def _eval_keys(m: dict) -> dict:
-    keys = ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "n", "ms_per_image", "refine_matching")
-    return {k: m[k] for k in keys if k in m}
+    keys = ("median_t_m", "median_r_deg", "mean_t_m", "mean_r_deg", "acc", "n", "ms_per_image")
+    return {k: m[k] for k in keys} | ({"refine_matching": m["refine_matching"]} if "refine_matching" in m else {})
 
 
 def _resumable(run_dir: Path, resume: bool) -> bool:
