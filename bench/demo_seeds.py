@@ -1,0 +1,167 @@
+"""The demo's first link over rooms and seeds: the PoseNet-style baseline against DFNet at the demo's counts.
+
+    python -m bench.demo_seeds --work bench-out/demo-seeds --rooms 0 1 --seeds 0 1 [--set lr=1e-3] [--tag lr1e3]
+
+``make demo`` prints one draw: room 0 (the demo's scene) and training seed 0. This script trains both
+regressors of the 'full' demo preset (``DemoConfig.baseline_epochs`` / ``dfnet_epochs`` of the ``synthetic``
+preset, NeRF-H at ``nerf_steps``) on rooms made with other ``make_scene`` seeds and with other training
+seeds, and writes the test medians side by side, so that a difference can be told from the spread of the
+draws. ``--set KEY=VALUE`` overrides a field of both regressors' preset (a variant, named by ``--tag``);
+``--dfnet-epochs`` changes DFNet's count only. Everything runs with one torch thread; a finished run is
+only evaluated again, so the script resumes and several invocations (other seeds, other variants) can run
+side by side on one WORK folder before a last one writes the section from all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from bench._report import add_section_args, command_line, heading, machine, table, write_section
+from dfnet.config import preset
+from dfnet.pipeline.demo import DEMO_PRESETS
+
+KINDS = ("baseline", "dfnet")
+
+
+def _value(text: str):
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def room(work: Path, seed: int) -> tuple[Path, Path]:
+    """Scene and NeRF-H of room ``seed`` (made and trained unless finished)."""
+    from dfnet.data.synthetic import make_scene
+    from dfnet.training.nerf import train_nerf
+    from dfnet.training.nerf_config import PRESETS
+
+    cfg, base = DEMO_PRESETS["full"], work / f"room-{seed}"
+    scene, nerf = base / "scene", base / "nerf"
+    if not (scene / "TrainSplit.txt").is_file():
+        sizes = {"height": cfg.height, "width": cfg.width, "n_train": cfg.n_train, "n_test": cfg.n_test}
+        make_scene(scene, **sizes, n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, seed=seed)
+    if not (nerf / "model.pt").is_file():
+        nerf_cfg = dataclasses.replace(preset(PRESETS, "synthetic"), steps=cfg.nerf_steps, minutes=None)
+        train_nerf(scene, nerf, nerf_cfg, resume=(nerf / "checkpoint.pt").is_file(), progress=False)
+    return scene, nerf
+
+
+def regressor(
+    scene: Path, nerf: Path, out: Path, kind: str, seed: int, overrides: dict, dfnet_epochs: int, tag: str
+) -> None:
+    """Train one regressor unless finished (``bench-run.json``: what it is and its training CPU seconds), then
+    evaluate it."""
+    from dfnet.evaluation.run_eval import evaluate_run
+    from dfnet.training.dfnet import train_dfnet
+    from dfnet.training.dfnet_config import PRESETS
+
+    demo = DEMO_PRESETS["full"]
+    cfg = dataclasses.replace(preset(PRESETS, "synthetic"), minutes=None, seed=seed, **overrides)
+    if kind == "baseline":
+        cfg = dataclasses.replace(cfg, triplet="none", rvs=False, render_pairs=False, epochs=demo.baseline_epochs)
+    else:
+        cfg = dataclasses.replace(cfg, epochs=dfnet_epochs)
+    done = out / "bench-run.json"
+    if not done.is_file():
+        t0 = time.process_time()
+        train_dfnet(scene, nerf, out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False)
+        cpu = time.process_time() - t0
+        who = {"room": out.parent.name.removeprefix("room-"), "kind": kind, "seed": seed, "variant": tag or "demo"}
+        done.write_text(json.dumps({**who, "train_cpu_s": round(cpu, 1)}))
+    evaluate_run(out, "test")
+
+
+def collect(work: Path) -> dict[str, dict]:
+    """Every evaluated run under ``work``: 'ROOM / KIND / SEED / VARIANT / EPOCHS' -> its record and results."""
+    runs = {}
+    for path in sorted(work.glob("room-*/*/bench-run.json")):
+        if (path.parent / "eval-test.json").is_file():
+            rec = json.loads(path.read_text())
+            ev = json.loads((path.parent / "eval-test.json").read_text())
+            met = json.loads((path.parent / "metrics.json").read_text())
+            rec |= {k: ev[k] for k in ("median_t_m", "median_r_deg")} | {k: met[k] for k in ("steps", "epochs")}
+            runs[" / ".join(str(rec[k]) for k in ("room", "kind", "seed", "variant", "epochs"))] = rec
+    return runs
+
+
+def markdown(res: dict, a: argparse.Namespace, cmd: str) -> str:
+    demo = DEMO_PRESETS["full"]
+    lines = [
+        heading("The demo's first link over rooms and seeds", a.title),
+        "",
+        f"Command: `{cmd}` (the last of the invocations that filled `--work`; each run's folder holds its model). "
+        f"Machine: {machine()}, one torch thread per run. Demo preset 'full': {demo.n_train} training frames at "
+        f"{demo.height}x{demo.width}, NeRF-H {demo.nerf_steps} steps, the baseline {demo.baseline_epochs} "
+        "epochs, DFNet the epochs shown (the demo: "
+        f"{demo.dfnet_epochs}), the `synthetic` preset otherwise. Room 0 is the demo's scene. Test medians "
+        "(m / °) and training CPU-seconds ('-': trained on 2 threads inside a demo).",
+        *([a.note] if a.note else []),
+        "",
+    ]
+    rows = []
+    for key, r in sorted(res["runs"].items()):
+        rows.append(
+            [
+                key,
+                f"{r['median_t_m']:.3f} / {r['median_r_deg']:.2f}",
+                str(r["steps"]),
+                "-" if r["train_cpu_s"] is None else f"{r['train_cpu_s']:.0f}",
+            ]
+        )
+    lines += table(["run (room / kind / seed / variant / epochs)", "test median t / r", "steps", "CPU-s"], rows)
+    lines.append("")
+    for group in sorted({(r["kind"], r["variant"], r["epochs"]) for r in res["runs"].values()}):
+        got = [r for r in res["runs"].values() if (r["kind"], r["variant"], r["epochs"]) == group]
+        t, rot = (sum(r[k] for r in got) / len(got) for k in ("median_t_m", "median_r_deg"))
+        lines.append(
+            f"- {group[0]}, variant '{group[1]}', {group[2]} epochs, {len(got)} runs: mean of the medians "
+            f"{t:.3f} m / {rot:.2f}°"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    import sys
+
+    argv = sys.argv[1:] if argv is None else argv
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--work", type=Path, default=Path("bench-out/demo-seeds"))
+    ap.add_argument("--rooms", type=int, nargs="+", default=[0, 1], help="make_scene seeds")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="training seeds")
+    ap.add_argument("--kinds", nargs="+", choices=KINDS, default=list(KINDS))
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override of both regressors' preset")
+    ap.add_argument("--tag", default="", help="name of the --set variant in run names")
+    ap.add_argument("--dfnet-epochs", type=int, default=DEMO_PRESETS["full"].dfnet_epochs)
+    ap.add_argument("--note", default="", help="how runs not trained by this script were made")
+    ap.add_argument("--only-run", action="store_true", help="train and evaluate, but write no section")
+    add_section_args(ap, "demo-seeds")
+    a = ap.parse_args(argv)
+    if a.set and not a.tag:
+        ap.error("--set needs a --tag to name the variant")
+    torch.set_num_threads(1)
+    overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
+    for r in a.rooms:
+        scene, nerf = room(a.work, r)
+        for s in a.seeds:
+            for kind in a.kinds:
+                longer = kind == "dfnet" and a.dfnet_epochs != DEMO_PRESETS["full"].dfnet_epochs
+                name = f"{kind}-s{s}" + (f"-{a.tag}" if a.tag else "") + (f"-{a.dfnet_epochs}ep" if longer else "")
+                regressor(scene, nerf, a.work / f"room-{r}" / name, kind, s, overrides, a.dfnet_epochs, a.tag)
+                print(f"room {r}: {name} done", flush=True)
+    if a.only_run:
+        return
+    res = {"runs": collect(a.work)}
+    write_section(a.section, markdown(res, a, command_line("bench.demo_seeds", argv)), res)
+
+
+if __name__ == "__main__":
+    main()
