@@ -98,7 +98,8 @@ def markdown(res: dict, a: argparse.Namespace, cmd: str) -> str:
     lines = [
         heading("The demo's first link over rooms and seeds", a.title),
         "",
-        f"Command: `{cmd}` (the last of the invocations that filled `--work`; each run's folder holds its model). "
+        f"Command: `{cmd}` (the last of the invocations that filled `--work`; each run's folder holds its model; "
+        "how runs not trained by it were made is below). "
         f"Machine: {machine()}, one torch thread per run. Demo preset 'full': {demo.n_train} training frames at "
         f"{demo.height}x{demo.width}, NeRF-H {demo.nerf_steps} steps, the baseline {demo.baseline_epochs} "
         "epochs, DFNet the epochs shown (the demo: "
@@ -123,8 +124,20 @@ def markdown(res: dict, a: argparse.Namespace, cmd: str) -> str:
         got = [r for r in res["runs"].values() if (r["kind"], r["variant"], r["epochs"]) == group]
         t, rot = (sum(r[k] for r in got) / len(got) for k in ("median_t_m", "median_r_deg"))
         lines.append(
-            f"- {group[0]}, variant '{group[1]}', {group[2]} epochs, {len(got)} runs: mean of the medians "
-            f"{t:.3f} m / {rot:.2f}°"
+            f"- {group[0]}, variant '{group[1]}', {group[2]} epochs, {len(got)} run{'s' * (len(got) > 1)}: mean of "
+            f"the medians {t:.3f} m / {rot:.2f}°"
+        )
+    demo_epochs = {"baseline": demo.baseline_epochs, "dfnet": demo.dfnet_epochs}
+    by_draw: dict[tuple, dict] = {}
+    for r in res["runs"].values():
+        if r["variant"] == "demo" and r["epochs"] == demo_epochs[r["kind"]]:
+            by_draw.setdefault((r["room"], r["seed"]), {})[r["kind"]] = r
+    pairs = [d for d in by_draw.values() if len(d) == 2]
+    if pairs:
+        wins = [sum(d["dfnet"][k] < d["baseline"][k] for d in pairs) for k in ("median_t_m", "median_r_deg")]
+        lines.append(
+            f"- the demo's counts, DFNet below the baseline in {wins[0]} of {len(pairs)} draws (room, seed) in "
+            f"median translation and in {wins[1]} in median rotation"
         )
     return "\n".join(lines) + "\n"
 
@@ -160,7 +173,7 @@ def main(argv: list[str] | None = None) -> None:
     if a.only_run:
         return
     res = {"runs": collect(a.work)}
-    write_section(a.section, markdown(res, a, command_line("bench.demo_seeds", argv)), res)
+    write_section(a.section, markdown(res, a, command_line("bench.demo_seeds", argv, drop=("--note",))), res)
 
 
 if __name__ == "__main__":

@@ -70,3 +70,4 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
     md = demo_seeds.markdown({"runs": runs}, argparse.Namespace(title="", note=""), "python -m bench.demo_seeds")
     assert "- dfnet, variant 'demo', 18 epochs, 2 runs: mean of the medians 0.200 m / 2.00°" in md
     assert "| 1 / dfnet / 1 / demo / 18 | 0.300 / 3.00 | 90 | - |" in md
+    assert "DFNet below the baseline in 1 of 1 draws (room, seed) in median translation and in 1 in" in md
