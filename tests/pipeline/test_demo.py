@@ -49,12 +49,13 @@ def test_quick_demo_runs_every_stage_and_resumes(quick_demo, capsys):
         "report",
     ]
     evals = state["eval"]["result"]
-    assert set(evals) == {"baseline", "dfnet", "dfnet+refine2", "dfnet_dm", "dfnet_dm+refine2"}
+    assert list(evals) == ["baseline", "retrieval", "dfnet", "dfnet+refine2", "dfnet_dm", "dfnet_dm+refine2"]
     for m in evals.values():
         assert m["n"] == 16 and m["median_t_m"] >= 0 and 0 <= m["median_r_deg"] <= 180
     for name in ("report.md", "report.html"):
         assert (out / "report" / name).stat().st_size > 1000
-    assert "| nearest-training-camera oracle |" in (out / "report" / "report.md").read_text()
+    report = (out / "report" / "report.md").read_text()
+    assert "| nearest-training-camera oracle |" in report and "| retrieval" in report
     assert all(v["cpu_seconds"] >= 0 for v in state.values())
     assert "baseline" in printed and "report:" in printed
     # a second run finds every stage done and only prints the summary again

@@ -5,7 +5,9 @@ and the PoseNet-style baseline, which needs no renders (on CPU side by side, one
 each); train DFNet, which needs NeRF-H, with the whole machine (one process, two threads: faster here than
 two processes splitting each batch); fine-tune DFNet_dm on the scene's unlabeled sequence (the ``clean``
 protocol); evaluate every model on the test sequence, DFNet and DFNet_dm also with test-time refinement
-(the matching kind and step count chosen by ``python -m bench.demo_refine``); write the report. The
+(the matching kind and step count chosen by ``python -m bench.demo_refine``), beside the retrieval baseline
+(the nearest training image by DFNet's own pooled backbone features) and the nearest-camera oracle; write
+the report. The
 baseline is not refined: its feature heads are never trained (no feature loss), so matching its features
 against renders measures nothing.
 
@@ -116,7 +118,7 @@ def _evaluate_all(runs: dict[str, Path], cfg: DemoConfig, device: str | None) ->
     evals: dict[str, tuple[Path, int]] = {}  # label -> (run, refinement steps), in the table's order
     for label, run_dir in runs.items():
         evals[label] = (run_dir, 0)
-        if label != "baseline" and cfg.refine_steps > 0:
+        if label not in ("baseline", "retrieval") and cfg.refine_steps > 0:
             evals[f"{label}+refine{cfg.refine_steps}"] = (run_dir, cfg.refine_steps)
     slow_first = sorted(evals, key=lambda label: -evals[label][1])  # so that two workers finish together
     jobs = [
@@ -171,7 +173,8 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
     from dfnet.training.nerf import train_nerf
     from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
-    scene, nerf, nerfw, base, dfn, dm = (out / n for n in ("scene", "nerf", "nerf_w", "baseline", "dfnet", "dfnet_dm"))
+    names = ("scene", "nerf", "nerf_w", "baseline", "retrieval", "dfnet", "dfnet_dm")
+    scene, nerf, nerfw, base, retrieval, dfn, dm = (out / n for n in names)
     # counts only: every time budget of the presets is switched off (``override`` keeps a None, so replace)
     nerf_cfg = dataclasses.replace(preset(NERF_PRESETS, "synthetic"), steps=cfg.nerf_steps, minutes=None)
     nerfw_cfg = dataclasses.replace(nerf_cfg, steps=cfg.nerfw_steps, appearance="frame")
@@ -212,10 +215,18 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         return {"path": str(dm)}
 
     def evaluate(resume: bool) -> dict:
-        return _evaluate_all({"baseline": base, "dfnet": dfn, "dfnet_dm": dm}, cfg, device)
+        from dfnet.device import pick_device
+        from dfnet.evaluation.retrieval import RetrievalConfig, build_retrieval
+
+        # retrieval by DFNet's own pooled backbone features: no ImageNet weights to fetch
+        build_retrieval(
+            scene, retrieval, RetrievalConfig(descriptor="run", dfnet_run=str(dfn)), device=pick_device(device)
+        )
+        runs = {"baseline": base, "retrieval": retrieval, "dfnet": dfn, "dfnet_dm": dm}
+        return _evaluate_all(runs, cfg, device)
 
     def report(resume: bool) -> dict:
-        runs = [base, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_steps > 0 else [])
+        runs = [base, retrieval, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_steps > 0 else [])
         path = write_report(runs, out / "report", renders=cfg.report_renders, title="dfnet demo: the synthetic room")
         return {"path": str(path), "html": str(Path(path).with_suffix(".html"))}
 
