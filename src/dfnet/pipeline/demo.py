@@ -137,6 +137,15 @@ def _evaluate_all(runs: dict[str, Path], cfg: DemoConfig, device: str | None) ->
     return {label: _eval_keys(got[label]) for label in evals}
 
 
+def _build_retrieval(scene: Path, out: Path, dfnet_run: Path, device: str | None) -> None:
+    """The retrieval baseline in ``out``, described by ``dfnet_run``'s own pooled backbone features (no ImageNet
+    weights to fetch)."""
+    from dfnet.device import pick_device
+    from dfnet.evaluation.retrieval import RetrievalConfig, build_retrieval
+
+    build_retrieval(scene, out, RetrievalConfig(descriptor="run", dfnet_run=str(dfnet_run)), device=pick_device(device))
+
+
 def _estimates(cfg: DemoConfig) -> dict[str, float]:
     """Rough seconds per stage on 2 CPU cores, for the progress line's ETA only (nothing stops on them)."""
     px = (cfg.height * cfg.width) / (120 * 160)
@@ -215,15 +224,8 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         return {"path": str(dm)}
 
     def evaluate(resume: bool) -> dict:
-        from dfnet.device import pick_device
-        from dfnet.evaluation.retrieval import RetrievalConfig, build_retrieval
-
-        # retrieval by DFNet's own pooled backbone features: no ImageNet weights to fetch
-        build_retrieval(
-            scene, retrieval, RetrievalConfig(descriptor="run", dfnet_run=str(dfn)), device=pick_device(device)
-        )
-        runs = {"baseline": base, "retrieval": retrieval, "dfnet": dfn, "dfnet_dm": dm}
-        return _evaluate_all(runs, cfg, device)
+        _build_retrieval(scene, retrieval, dfn, device)
+        return _evaluate_all({"baseline": base, "retrieval": retrieval, "dfnet": dfn, "dfnet_dm": dm}, cfg, device)
 
     def report(resume: bool) -> dict:
         runs = [base, retrieval, dfn, dm, nerf] + ([nerfw] if cfg.nerfw_steps > 0 else [])
