@@ -23,8 +23,7 @@ from pathlib import Path
 import torch
 
 from bench._report import add_section_args, command_line, heading, machine, table, write_section
-from dfnet.config import preset
-from dfnet.pipeline.demo import DEMO_PRESETS
+from dfnet.pipeline.demo import DEMO_PRESETS, demo_scene, demo_trainings
 
 KINDS = ("baseline", "dfnet")
 
@@ -40,18 +39,12 @@ def _value(text: str):
 
 def room(work: Path, seed: int) -> tuple[Path, Path]:
     """Scene and NeRF-H of room ``seed`` (made and trained unless finished)."""
-    from dfnet.data.synthetic import make_scene
     from dfnet.training.nerf import train_nerf
-    from dfnet.training.nerf_config import PRESETS
 
     cfg, base = DEMO_PRESETS["full"], work / f"room-{seed}"
-    scene, nerf = base / "scene", base / "nerf"
-    if not (scene / "TrainSplit.txt").is_file():
-        sizes = {"height": cfg.height, "width": cfg.width, "n_train": cfg.n_train, "n_test": cfg.n_test}
-        make_scene(scene, **sizes, n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, seed=seed)
+    scene, nerf = demo_scene(base / "scene", cfg, seed), base / "nerf"
     if not (nerf / "model.pt").is_file():
-        nerf_cfg = dataclasses.replace(preset(PRESETS, "synthetic"), steps=cfg.nerf_steps, minutes=None)
-        train_nerf(scene, nerf, nerf_cfg, resume=(nerf / "checkpoint.pt").is_file(), progress=False)
+        train_nerf(scene, nerf, demo_trainings(cfg).nerf, resume=(nerf / "checkpoint.pt").is_file(), progress=False)
     return scene, nerf
 
 
@@ -62,14 +55,10 @@ def regressor(
     evaluate it."""
     from dfnet.evaluation.run_eval import evaluate_run
     from dfnet.training.dfnet import train_dfnet
-    from dfnet.training.dfnet_config import PRESETS
 
-    demo = DEMO_PRESETS["full"]
-    cfg = dataclasses.replace(preset(PRESETS, "synthetic"), minutes=None, seed=seed, **overrides)
-    if kind == "baseline":
-        cfg = dataclasses.replace(cfg, triplet="none", rvs=False, render_pairs=False, epochs=demo.baseline_epochs)
-    else:
-        cfg = dataclasses.replace(cfg, epochs=dfnet_epochs)
+    demo = dataclasses.replace(DEMO_PRESETS["full"], dfnet_epochs=dfnet_epochs)
+    t = demo_trainings(demo, seed=seed, **overrides)
+    cfg = t.baseline if kind == "baseline" else t.dfnet
     done = out / "bench-run.json"
     if not done.is_file():
         t0 = time.process_time()

@@ -26,11 +26,16 @@ import json
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from dfnet.config import Config
 from dfnet.pipeline.parallel import run_side_by_side, side_by_side_possible
 from dfnet.pipeline.stages import Stage, run_stages
+
+if TYPE_CHECKING:  # the training modules load torch; the demo imports them when a stage runs
+    from dfnet.training.dfnet_config import DfnetConfig
+    from dfnet.training.finetune_config import FinetuneConfig
+    from dfnet.training.nerf_config import NerfTrainConfig
 
 
 @dataclass(frozen=True)
@@ -162,34 +167,61 @@ def _estimates(cfg: DemoConfig) -> dict[str, float]:
     }
 
 
-def demo_scene(scene: Path, cfg: DemoConfig) -> Path:
-    """The demo's synthetic scene in ``scene``, made with ``cfg``'s sizes unless a finished one is there."""
+def demo_scene(scene: Path, cfg: DemoConfig, seed: int = 0) -> Path:
+    """The demo's synthetic scene in ``scene``, made with ``cfg``'s sizes unless a finished one is there
+    (``seed``: ``make_scene``'s; the demo's room is 0)."""
     from dfnet.data.synthetic import make_scene
 
     if not (scene / "TrainSplit.txt").is_file():
         sizes = {"height": cfg.height, "width": cfg.width, "n_train": cfg.n_train, "n_test": cfg.n_test}
-        make_scene(scene, **sizes, n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, overwrite=True)
+        make_scene(
+            scene, **sizes, n_unlabeled=cfg.n_unlabeled, unlabeled_walk=cfg.unlabeled_walk, seed=seed, overwrite=True
+        )
     return scene
 
 
-def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
+@dataclass(frozen=True)
+class DemoTrainings:
+    """The training settings of the demo's stages (counts only: every time budget of the presets is off)."""
+
+    nerf: NerfTrainConfig
+    nerf_w: NerfTrainConfig
+    dfnet: DfnetConfig
+    baseline: DfnetConfig
+    """DFNet's settings without render pairs, feature loss and RVS: the PoseNet-style baseline."""
+    finetune: FinetuneConfig
+
+
+def demo_trainings(cfg: DemoConfig, **dfnet_overrides) -> DemoTrainings:
+    """The stages' settings for ``cfg``; ``dfnet_overrides`` replace fields of the ``synthetic`` DFNet preset
+    that both regressors start from (``bench.demo_seeds``' variants)."""
     from dfnet.config import preset
+    from dfnet.training.dfnet_config import PRESETS as DFNET_PRESETS
+    from dfnet.training.finetune_config import PRESETS as FT_PRESETS
+    from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
+
+    # ``override`` keeps a None, so replace
+    nerf = dataclasses.replace(preset(NERF_PRESETS, "synthetic"), steps=cfg.nerf_steps, minutes=None)
+    start = dataclasses.replace(preset(DFNET_PRESETS, "synthetic"), **dfnet_overrides)
+    apr = dataclasses.replace(start, epochs=cfg.dfnet_epochs, minutes=None)
+    return DemoTrainings(
+        nerf=nerf,
+        nerf_w=dataclasses.replace(nerf, steps=cfg.nerfw_steps, appearance="frame"),
+        dfnet=apr,
+        baseline=dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False, epochs=cfg.baseline_epochs),
+        finetune=dataclasses.replace(preset(FT_PRESETS, "demo"), epochs=cfg.finetune_epochs, minutes=None),
+    )
+
+
+def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
     from dfnet.evaluation.report import write_report
     from dfnet.training.dfnet import train_dfnet
-    from dfnet.training.dfnet_config import PRESETS as DFNET_PRESETS
     from dfnet.training.finetune import finetune
-    from dfnet.training.finetune_config import PRESETS as FT_PRESETS
     from dfnet.training.nerf import train_nerf
-    from dfnet.training.nerf_config import PRESETS as NERF_PRESETS
 
     names = ("scene", "nerf", "nerf_w", "baseline", "retrieval", "dfnet", "dfnet_dm")
     scene, nerf, nerfw, base, retrieval, dfn, dm = (out / n for n in names)
-    # counts only: every time budget of the presets is switched off (``override`` keeps a None, so replace)
-    nerf_cfg = dataclasses.replace(preset(NERF_PRESETS, "synthetic"), steps=cfg.nerf_steps, minutes=None)
-    nerfw_cfg = dataclasses.replace(nerf_cfg, steps=cfg.nerfw_steps, appearance="frame")
-    apr = dataclasses.replace(preset(DFNET_PRESETS, "synthetic"), epochs=cfg.dfnet_epochs, minutes=None)
-    baseline_cfg = dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False, epochs=cfg.baseline_epochs)
-    ft_cfg = dataclasses.replace(preset(FT_PRESETS, "demo"), epochs=cfg.finetune_epochs, minutes=None)
+    t = demo_trainings(cfg)
 
     def make(resume: bool) -> dict:
         return {"path": str(demo_scene(scene, cfg))}
@@ -204,22 +236,29 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
 
         # a NeRF run writes model.pt at every periodic checkpoint, so only its own resume knows whether it is
         # done (resuming a finished one returns at once); a DFNet run's metrics.json also ends an interrupted run
-        jobs = [job(train_nerf, scene, nerf, nerf_cfg, run=nerf)]
+        jobs = [job(train_nerf, scene, nerf, t.nerf, run=nerf)]
         if not _finished(base):
-            jobs.append(job(train_dfnet, scene, None, base, baseline_cfg, run=base))
+            jobs.append(job(train_dfnet, scene, None, base, t.baseline, run=base))
         if cfg.nerfw_steps > 0:  # last: on CPU it waits for a free core
-            jobs.append(job(train_nerf, scene, nerfw, nerfw_cfg, run=nerfw))
+            jobs.append(job(train_nerf, scene, nerfw, t.nerf_w, run=nerfw))
         run_side_by_side(jobs, threads=1, workers=2 if together else 1)
         nerf_w = str(nerfw) if cfg.nerfw_steps > 0 else None
         return {"nerf": str(nerf), "baseline": str(base), "nerf_w": nerf_w, "side_by_side": together}
 
     def dfnet_stage(resume: bool) -> dict:
-        train_dfnet(scene, nerf, dfn, apr, resume=_resumable(dfn, resume), device=device, progress=progress)
+        train_dfnet(scene, nerf, dfn, t.dfnet, resume=_resumable(dfn, resume), device=device, progress=progress)
         return {"path": str(dfn)}
 
     def dm_stage(resume: bool) -> dict:
         finetune(
-            dfn, nerf, f"{scene}:unlabeled", dm, ft_cfg, resume=_resumable(dm, resume), device=device, progress=progress
+            dfn,
+            nerf,
+            f"{scene}:unlabeled",
+            dm,
+            t.finetune,
+            resume=_resumable(dm, resume),
+            device=device,
+            progress=progress,
         )
         return {"path": str(dm)}
 
