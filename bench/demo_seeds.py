@@ -7,7 +7,10 @@ regressors of the 'full' demo preset (``DemoConfig.baseline_epochs`` / ``dfnet_e
 preset, NeRF-H at ``nerf_steps``) on rooms made with other ``make_scene`` seeds and with other training
 seeds, and writes the test medians side by side, so that a difference can be told from the spread of the
 draws. ``--set KEY=VALUE`` overrides a field of both regressors' preset (a variant, named by ``--tag``);
-``--dfnet-epochs`` changes DFNet's count only. Everything runs with one torch thread; a finished run is
+``--dfnet-epochs`` changes DFNet's count only. ``--from-baseline`` is the warm-start control: each regressor
+starts from the finished baseline run of its draw (``--weights BASELINE/model.pt``) and trains DFNet's
+epoch count, so DFNet (pose-only phase, then its own losses) is compared with the baseline trained on for the
+same epochs (variant 'from-baseline'). Everything runs with one torch thread; a finished run is
 only evaluated again, so the script resumes and several invocations (other seeds, other variants) can run
 side by side on one WORK folder before a last one writes the section from all of them.
 """
@@ -26,6 +29,8 @@ from bench._report import add_section_args, command_line, heading, machine, tabl
 from dfnet.pipeline.demo import DEMO_PRESETS, demo_scene, demo_trainings
 
 KINDS = ("baseline", "dfnet")
+FROM_BASELINE = "from-baseline"
+"""Variant of ``--from-baseline``: both regressors start from the draw's baseline run."""
 
 
 def _value(text: str):
@@ -49,14 +54,21 @@ def room(work: Path, seed: int) -> tuple[Path, Path]:
 
 
 def regressor(
-    scene: Path, nerf: Path, out: Path, kind: str, seed: int, overrides: dict, dfnet_epochs: int, tag: str
+    scene: Path,
+    nerf: Path,
+    out: Path,
+    kind: str,
+    seed: int,
+    overrides: dict,
+    tag: str,
+    epochs: dict[str, int],
 ) -> None:
     """Train one regressor unless finished (``bench-run.json``: what it is and its training CPU seconds), then
-    evaluate it."""
+    evaluate it. ``epochs``: 'baseline' and 'dfnet' -> epoch count."""
     from dfnet.evaluation.run_eval import evaluate_run
     from dfnet.training.dfnet import train_dfnet
 
-    demo = dataclasses.replace(DEMO_PRESETS["full"], dfnet_epochs=dfnet_epochs)
+    demo = dataclasses.replace(DEMO_PRESETS["full"], dfnet_epochs=epochs["dfnet"], baseline_epochs=epochs["baseline"])
     t = demo_trainings(demo, seed=seed, **overrides)
     cfg = t.baseline if kind == "baseline" else t.dfnet
     done = out / "bench-run.json"
@@ -116,19 +128,45 @@ def markdown(res: dict, a: argparse.Namespace, cmd: str) -> str:
             f"- {group[0]}, variant '{group[1]}', {group[2]} epochs, {len(got)} run{'s' * (len(got) > 1)}: mean of "
             f"the medians {t:.3f} m / {rot:.2f}°"
         )
-    demo_epochs = {"baseline": demo.baseline_epochs, "dfnet": demo.dfnet_epochs}
-    by_draw: dict[tuple, dict] = {}
-    for r in res["runs"].values():
-        if r["variant"] == "demo" and r["epochs"] == demo_epochs[r["kind"]]:
-            by_draw.setdefault((r["room"], r["seed"]), {})[r["kind"]] = r
-    pairs = [d for d in by_draw.values() if len(d) == 2]
-    if pairs:
-        wins = [sum(d["dfnet"][k] < d["baseline"][k] for d in pairs) for k in ("median_t_m", "median_r_deg")]
-        lines.append(
-            f"- the demo's counts, DFNet below the baseline in {wins[0]} of {len(pairs)} draws (room, seed) in "
-            f"median translation and in {wins[1]} in median rotation"
-        )
+    lines += _wins(res["runs"].values(), {"baseline": demo.baseline_epochs, "dfnet": demo.dfnet_epochs})
     return "\n".join(lines) + "\n"
+
+
+def _wins(runs, demo_epochs: dict[str, int]) -> list[str]:
+    """Per variant, in how many draws (room, seed) DFNet is below the baseline (variant 'demo': at the demo's
+    counts; 'from-baseline': both at DFNet's count from the same baseline run)."""
+    lines = []
+    for variant, what in (("demo", "the demo's counts"), (FROM_BASELINE, "both from the draw's baseline run")):
+        by_draw: dict[tuple, dict] = {}
+        for r in runs:
+            epochs = demo_epochs[r["kind"]] if variant == "demo" else demo_epochs["dfnet"]
+            if r["variant"] == variant and r["epochs"] == epochs:
+                by_draw.setdefault((r["room"], r["seed"]), {})[r["kind"]] = r
+        pairs = [d for d in by_draw.values() if len(d) == 2]
+        if pairs:
+            wins = [sum(d["dfnet"][k] < d["baseline"][k] for d in pairs) for k in ("median_t_m", "median_r_deg")]
+            lines.append(
+                f"- {what}, DFNet below the baseline in {wins[0]} of {len(pairs)} draws (room, seed) in "
+                f"median translation and in {wins[1]} in median rotation"
+            )
+    return lines
+
+
+def draw_run(a: argparse.Namespace, scene: Path, nerf: Path, r: int, s: int, kind: str, overrides: dict) -> str:
+    """Train and evaluate one regressor of draw (room ``r``, seed ``s``) as ``a`` asks; its run name.
+    With ``--from-baseline`` the draw's baseline run (trained first if missing) is its starting point."""
+    demo = DEMO_PRESETS["full"]
+    tag = FROM_BASELINE if a.from_baseline else a.tag
+    longer = kind == "dfnet" and a.dfnet_epochs != demo.dfnet_epochs
+    name = f"{kind}-s{s}" + (f"-{tag}" if tag else "") + (f"-{a.dfnet_epochs}ep" if longer else "")
+    epochs = {"baseline": demo.baseline_epochs, "dfnet": a.dfnet_epochs}
+    if a.from_baseline:
+        start = a.work / f"room-{r}" / f"baseline-s{s}"
+        if not (start / "bench-run.json").is_file():
+            regressor(scene, nerf, start, "baseline", s, {}, "", epochs)
+        overrides, epochs = {"weights": str(start / "model.pt")}, {"baseline": a.dfnet_epochs, "dfnet": a.dfnet_epochs}
+    regressor(scene, nerf, a.work / f"room-{r}" / name, kind, s, overrides, tag, epochs)
+    return name
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -143,21 +181,26 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override of both regressors' preset")
     ap.add_argument("--tag", default="", help="name of the --set variant in run names")
     ap.add_argument("--dfnet-epochs", type=int, default=DEMO_PRESETS["full"].dfnet_epochs)
+    ap.add_argument(
+        "--from-baseline",
+        action="store_true",
+        help="both regressors start from the draw's finished baseline run and train DFNet's epochs",
+    )
     ap.add_argument("--note", default="", help="how runs not trained by this script were made")
     ap.add_argument("--only-run", action="store_true", help="train and evaluate, but write no section")
     add_section_args(ap, "demo-seeds")
     a = ap.parse_args(argv)
     if a.set and not a.tag:
         ap.error("--set needs a --tag to name the variant")
+    if a.from_baseline and (a.set or a.tag):
+        ap.error("--from-baseline is its own variant; leave out --set and --tag")
     torch.set_num_threads(1)
     overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in a.set)}
     for r in a.rooms:
         scene, nerf = room(a.work, r)
         for s in a.seeds:
             for kind in a.kinds:
-                longer = kind == "dfnet" and a.dfnet_epochs != DEMO_PRESETS["full"].dfnet_epochs
-                name = f"{kind}-s{s}" + (f"-{a.tag}" if a.tag else "") + (f"-{a.dfnet_epochs}ep" if longer else "")
-                regressor(scene, nerf, a.work / f"room-{r}" / name, kind, s, overrides, a.dfnet_epochs, a.tag)
+                name = draw_run(a, scene, nerf, r, s, kind, overrides)
                 print(f"room {r}: {name} done", flush=True)
     if a.only_run:
         return

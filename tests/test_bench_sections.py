@@ -47,10 +47,10 @@ def test_ceiling_section_has_a_column_per_saved_variant():
 
 
 def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
-    def run(name, kind, seed, epochs, t):
+    def run(name, kind, seed, epochs, t, variant="demo"):
         d = tmp_path / "room-1" / name
         d.mkdir(parents=True)
-        rec = {"room": "1", "kind": kind, "seed": seed, "variant": "demo", "train_cpu_s": None if seed else 10.0}
+        rec = {"room": "1", "kind": kind, "seed": seed, "variant": variant, "train_cpu_s": None if seed else 10.0}
         (d / "bench-run.json").write_text(json.dumps(rec))
         (d / "eval-test.json").write_text(json.dumps({"median_t_m": t, "median_r_deg": 10 * t}))
         (d / "metrics.json").write_text(json.dumps({"steps": 5 * epochs, "epochs": epochs}))
@@ -59,15 +59,20 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
     run("dfnet-s0", "dfnet", 0, 18, 0.1)
     run("dfnet-s1", "dfnet", 1, 18, 0.3)
     run("dfnet-s0-30ep", "dfnet", 0, 30, 0.5)
+    run("baseline-s0-from-baseline", "baseline", 0, 18, 0.15, demo_seeds.FROM_BASELINE)
+    run("dfnet-s0-from-baseline", "dfnet", 0, 18, 0.16, demo_seeds.FROM_BASELINE)
     (tmp_path / "room-1" / "dfnet-s2").mkdir()  # an unfinished run: no record, left out
     runs = demo_seeds.collect(tmp_path)
     assert sorted(runs) == [
         "1 / baseline / 0 / demo / 27",
+        "1 / baseline / 0 / from-baseline / 18",
         "1 / dfnet / 0 / demo / 18",
         "1 / dfnet / 0 / demo / 30",
+        "1 / dfnet / 0 / from-baseline / 18",
         "1 / dfnet / 1 / demo / 18",
     ]
     md = demo_seeds.markdown({"runs": runs}, argparse.Namespace(title="", note=""), "python -m bench.demo_seeds")
     assert "- dfnet, variant 'demo', 18 epochs, 2 runs: mean of the medians 0.200 m / 2.00°" in md
     assert "| 1 / dfnet / 1 / demo / 18 | 0.300 / 3.00 | 90 | - |" in md
-    assert "DFNet below the baseline in 1 of 1 draws (room, seed) in median translation and in 1 in" in md
+    assert "the demo's counts, DFNet below the baseline in 1 of 1 draws (room, seed) in median translation" in md
+    assert "baseline run, DFNet below the baseline in 0 of 1 draws (room, seed) in median translation" in md
