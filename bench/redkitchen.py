@@ -48,6 +48,30 @@ class Stage:
     needs: tuple[str, ...] = ()
 
 
+def _budget(minutes: float) -> tuple[str, ...]:
+    return ("--minutes", str(minutes), "--budget-clock", "process", "--device", "cpu")
+
+
+def _pose_only(data: str, out: str, seed: int, minutes: float) -> tuple[str, ...]:
+    """``dfnet train`` of the PoseNet-style baseline: DFNet's CPU preset without renders, feature loss and RVS."""
+    return (
+        "train",
+        data,
+        "--out",
+        out,
+        "--preset",
+        "cpu",
+        "--triplet",
+        "none",
+        "--no-rvs",
+        "--no-render-pairs",
+        "--seed",
+        str(seed),
+        "--no-progress",
+        *_budget(minutes),
+    )
+
+
 def stages(a: argparse.Namespace) -> list[Stage]:
     w, data = a.work, str(a.data)
     out: list[Stage] = []
@@ -85,37 +109,26 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             "eval-test.json",
         )
     )
-    budget = ("--minutes", str(a.budget), "--budget-clock", "process", "--device", "cpu")
     for s in a.seeds:
         out.append(
             Stage(
                 f"baseline-s{s}",
                 (
-                    (
-                        "train",
-                        data,
-                        "--out",
-                        f"{w}/baseline-s{s}",
-                        "--preset",
-                        "cpu",
-                        "--triplet",
-                        "none",
-                        "--no-rvs",
-                        "--no-render-pairs",
-                        "--seed",
-                        str(s),
-                        "--no-progress",
-                        *budget,
-                    ),
+                    _pose_only(data, f"{w}/baseline-s{s}", s, a.budget),
                     ("eval", f"{w}/baseline-s{s}", "--json", "--device", "cpu"),
                 ),
                 "eval-test.json",
             )
         )
+        warmup, start = (), ()
+        if a.pose_warmup > 0:  # DFNet's budget starts with a pose-only run, whose weights DFNet starts from
+            warmup = (_pose_only(data, f"{w}/dfnet-s{s}-pose", s, a.pose_warmup),)
+            start = ("--weights", f"{w}/dfnet-s{s}-pose/model.pt")
         out.append(
             Stage(
                 f"dfnet-s{s}",
                 (
+                    *warmup,
                     (
                         "train",
                         data,
@@ -125,10 +138,11 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         f"{w}/dfnet-s{s}",
                         "--preset",
                         "cpu",
+                        *start,
                         "--seed",
                         str(s),
                         "--no-progress",
-                        *budget,
+                        *_budget(a.budget - a.pose_warmup),
                     ),
                     ("eval", f"{w}/dfnet-s{s}", "--json", "--device", "cpu"),
                 ),
@@ -429,9 +443,15 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         "retrieval": "retrieval (ImageNet VGG16 pool5)",
         "retrieval-dfnet": f"retrieval (pool5 of dfnet-s{a.seeds[0]})",
     }
+    warmup = (
+        f"; DFNet's first {a.pose_warmup} of them a pose-only run (the baseline's recipe, `dfnet-sN-pose`) that "
+        "DFNet starts from (`--weights`)"
+        if a.pose_warmup > 0
+        else ""
+    )
     lines += [
         "",
-        f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`, {a.budget} CPU-min each; "
+        f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`, {a.budget} CPU-min each{warmup}; "
         f"DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`):",
         "",
     ]
@@ -578,6 +598,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--dfnet-setup", default=str(SETUP), help="DFNet's alignment files ('' for automatic)")
     ap.add_argument("--nerf-steps", type=int, default=3000, help="NeRF-H steps (each appearance conditioning)")
     ap.add_argument("--budget", type=float, default=30.0, help="CPU-minutes of the baseline and of DFNet")
+    ap.add_argument(
+        "--pose-warmup",
+        type=float,
+        default=0.0,
+        help="CPU-minutes of DFNet's budget spent first on a pose-only run (the baseline's recipe) that DFNet "
+        "then starts from (0: DFNet from its initial weights)",
+    )
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--finetune-minutes", type=float, default=5.0, help="CPU-minutes of each DFNet_dm run")
     ap.add_argument("--refine-frames", type=int, default=20)

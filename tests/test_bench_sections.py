@@ -3,7 +3,7 @@
 import argparse
 import json
 
-from bench import _report, demo_seeds, dm
+from bench import _report, demo_seeds, dm, redkitchen
 from bench.research import dm_ceiling
 
 
@@ -76,3 +76,18 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
     assert "| 1 / dfnet / 1 / demo / 18 | 0.300 / 3.00 | 90 | - |" in md
     assert "the demo's counts, DFNet below the baseline in 1 of 1 draws (room, seed) in median translation" in md
     assert "baseline run, DFNet below the baseline in 0 of 1 draws (room, seed) in median translation" in md
+
+
+def test_redkitchen_pose_warmup_splits_dfnet_budget(tmp_path):
+    def dfnet_stage(warmup):
+        a = argparse.Namespace(
+            work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
+            pose_warmup=warmup, seeds=[0], finetune_minutes=1.0, refine_frames=2, refine_steps=2,
+        )  # fmt: skip
+        return next(st for st in redkitchen.stages(a) if st.name == "dfnet-s0")
+
+    assert [c[0] for c in dfnet_stage(0).commands] == ["train", "eval"]
+    pose, train, _ = dfnet_stage(6.0).commands
+    assert "--no-rvs" in pose and pose[pose.index("--minutes") + 1] == "6.0"
+    assert train[train.index("--weights") + 1] == f"{tmp_path}/dfnet-s0-pose/model.pt"
+    assert train[train.index("--minutes") + 1] == "24.0"
