@@ -195,12 +195,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                             protocol,
                             "--matching",
                             matching,
-                            "--minutes",
-                            str(a.finetune_minutes),
-                            "--budget-clock",
-                            "process",
-                            "--device",
-                            "cpu",
+                            *_budget(a.finetune_minutes),
                             "--no-progress",
                         ),
                         ("eval", f"{w}/{name}", "--json", "--device", "cpu"),
@@ -613,6 +608,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--expect", nargs="*", default=None, help="stages the section reports as missing (default all)")
     add_section_args(ap, "redkitchen")
     a = ap.parse_args(argv)
+    if not 0 <= a.pose_warmup < a.budget:
+        ap.error(f"--pose-warmup must be at least 0 and below --budget ({a.budget}), got {a.pose_warmup}")
     a.work = a.work.resolve()
     todo = stages(a)
     wanted = None if a.stages is None else set(a.stages)
