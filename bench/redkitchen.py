@@ -120,15 +120,12 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                 "eval-test.json",
             )
         )
-        warmup, start = (), ()
-        if a.pose_warmup > 0:  # DFNet's budget starts with a pose-only run, whose weights DFNet starts from
-            warmup = (_pose_only(data, f"{w}/dfnet-s{s}-pose", s, a.pose_warmup),)
-            start = ("--weights", f"{w}/dfnet-s{s}-pose/model.pt")
+        # DFNet's budget may start with a pose-only run (the baseline's settings) that DFNet starts from
+        warmup = ("--pose-warmup", str(a.pose_warmup)) if a.pose_warmup > 0 else ()
         out.append(
             Stage(
                 f"dfnet-s{s}",
                 (
-                    *warmup,
                     (
                         "train",
                         data,
@@ -138,11 +135,11 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         f"{w}/dfnet-s{s}",
                         "--preset",
                         "cpu",
-                        *start,
+                        *warmup,
                         "--seed",
                         str(s),
                         "--no-progress",
-                        *_budget(a.budget - a.pose_warmup),
+                        *_budget(a.budget),
                     ),
                     ("eval", f"{w}/dfnet-s{s}", "--json", "--device", "cpu"),
                 ),
@@ -439,8 +436,8 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         "retrieval-dfnet": f"retrieval (pool5 of dfnet-s{a.seeds[0]})",
     }
     warmup = (
-        f"; DFNet's first {a.pose_warmup} of them a pose-only run (the baseline's recipe, `dfnet-sN-pose`) that "
-        "DFNet starts from (`--weights`)"
+        f"; DFNet's first {a.pose_warmup} of them a pose-only run (the baseline's settings, `dfnet-sN-pose`) that "
+        "DFNet starts from (`dfnet train --pose-warmup`)"
         if a.pose_warmup > 0
         else ""
     )

@@ -86,8 +86,6 @@ def test_redkitchen_pose_warmup_splits_dfnet_budget(tmp_path):
         )  # fmt: skip
         return next(st for st in redkitchen.stages(a) if st.name == "dfnet-s0")
 
-    assert [c[0] for c in dfnet_stage(0).commands] == ["train", "eval"]
-    pose, train, _ = dfnet_stage(6.0).commands
-    assert "--no-rvs" in pose and pose[pose.index("--minutes") + 1] == "6.0"
-    assert train[train.index("--weights") + 1] == f"{tmp_path}/dfnet-s0-pose/model.pt"
-    assert train[train.index("--minutes") + 1] == "24.0"
+    assert "--pose-warmup" not in dfnet_stage(0).commands[0]
+    train, _ = dfnet_stage(6.0).commands
+    assert train[train.index("--pose-warmup") + 1] == "6.0" and train[train.index("--minutes") + 1] == "30.0"

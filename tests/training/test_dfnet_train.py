@@ -12,7 +12,7 @@ from dfnet.checkpoint import load_checkpoint
 from dfnet.errors import ConfigError
 from dfnet.evaluation.run_eval import evaluate_run, predict_split
 from dfnet.models.dfnet import load_dfnet
-from dfnet.training.dfnet import DfnetConfig, train_dfnet
+from dfnet.training.dfnet import DfnetConfig, pose_run_path, train_dfnet, train_dfnet_after_pose_run
 from tests.training.dfnet_fakes import HW, FloorRenderer, make_floor_scene
 
 TINY = DfnetConfig().override(
@@ -133,6 +133,30 @@ def test_baseline_needs_no_nerf_and_options_are_checked(scene, tmp_path, monkeyp
         train_dfnet(scene, None, tmp_path / "bad2", TINY, progress=False)
 
 
+def test_pose_run_first_then_dfnet_from_its_weights(scene, tmp_path):
+    cfg = replace(TINY, epochs=1, minutes=10.0)  # the epoch cap stops both runs; the split of minutes is checked
+    run = train_dfnet_after_pose_run(
+        scene, None, tmp_path / "dfnet", cfg, 4.0, renderer=FloorRenderer(), progress=False
+    )
+    pose = pose_run_path(run)
+    assert pose == tmp_path / "dfnet-pose"
+    pose_cfg = json.loads((pose / "config.json").read_text())["config"]
+    assert pose_cfg["triplet"] == "none" and not pose_cfg["rvs"] and not pose_cfg["render_pairs"]
+    assert pose_cfg["minutes"] == 4.0 and not (pose / "pairs.pt").exists()
+    dfnet_cfg = json.loads((run / "config.json").read_text())["config"]
+    assert dfnet_cfg["weights"] == str(pose / "model.pt") and dfnet_cfg["minutes"] == 6.0
+    assert dfnet_cfg["triplet"] == "mining" and (run / "pairs.pt").is_file()
+    # rerunning (here: resuming the finished DFNet run) reuses the finished pose run as it is
+    stamp = (pose / "model.pt").stat().st_mtime_ns
+    again = {"resume": True, "renderer": FloorRenderer(), "progress": False}
+    train_dfnet_after_pose_run(scene, None, tmp_path / "dfnet", cfg, 4.0, **again)
+    assert (pose / "model.pt").stat().st_mtime_ns == stamp
+    with pytest.raises(ConfigError, match="time budget"):
+        train_dfnet_after_pose_run(scene, None, tmp_path / "x", replace(cfg, minutes=None), 4.0, progress=False)
+    with pytest.raises(ConfigError, match="time budget"):
+        train_dfnet_after_pose_run(scene, None, tmp_path / "x", cfg, 10.0, progress=False)
+
+
 def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
     from dfnet.cli.main import main
 
@@ -167,6 +191,9 @@ def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
     result = json.loads(out[out.index("{") :])
     assert result["n"] == 6 and result["split"] == "test"
     assert main(["train", str(scene), "--out", str(tmp_path / "x"), "--preset", "synthetic", "--epochs", "1"]) == 2
+    warmup_too_long = ["--preset", "synthetic", "--minutes", "1", "--pose-warmup", "5", "--no-progress"]
+    assert main(["train", str(scene), "--out", str(tmp_path / "y"), *warmup_too_long]) == 2
+    assert "needs a time budget (--minutes) above it" in capsys.readouterr().err
 
 
 def test_eval_with_refinement_uses_renderer(scene, tmp_path):

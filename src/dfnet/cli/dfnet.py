@@ -39,6 +39,11 @@ class TrainOptions:
     render_pairs: bool | None = arg(None, help="train on NeRF-H renders at the training poses too")
     minutes: float | None = arg(None, help="wall-clock budget in minutes, rendering included (across resumes)")
     epochs: int | None = arg(None, help="maximum epochs")
+    pose_warmup: float | None = arg(
+        None,
+        help="minutes of the --minutes budget spent first on a pose-only run (the baseline's settings, in "
+        "OUT-pose) that DFNet then starts from; with --preset cpu on real frames it converges further",
+    )
     budget_clock: str | None = arg(
         None,
         help="clock of --minutes: wall time, or this process's CPU time (fair on a shared machine)",
@@ -64,7 +69,7 @@ def run_train(o: TrainOptions) -> int:
 
     from dfnet.cli.args import chosen_preset
     from dfnet.config import preset
-    from dfnet.training.dfnet import train_dfnet
+    from dfnet.training.dfnet import train_dfnet, train_dfnet_after_pose_run
     from dfnet.training.dfnet_config import PRESETS
 
     name = chosen_preset(PRESETS, o.preset, o.data, o.device)
@@ -88,7 +93,11 @@ def run_train(o: TrainOptions) -> int:
         cfg = dataclasses.replace(cfg, minutes=o.minutes)
     elif o.epochs is not None:  # an explicit epoch budget replaces the preset's time budget
         cfg = dataclasses.replace(cfg, minutes=None)
-    out = train_dfnet(o.data, o.nerf, o.out, cfg, resume=o.resume, force=o.force, device=o.device, progress=o.progress)
+    run = {"resume": o.resume, "force": o.force, "device": o.device, "progress": o.progress}
+    if o.pose_warmup:
+        out = train_dfnet_after_pose_run(o.data, o.nerf, o.out, cfg, o.pose_warmup, **run)
+    else:
+        out = train_dfnet(o.data, o.nerf, o.out, cfg, **run)
     m = json.loads((out / "metrics.json").read_text())
     print(
         f"{out}: preset {name}, stopped ({m['stop_reason']}) after {m['epochs']} epochs / {m['steps']} steps in "

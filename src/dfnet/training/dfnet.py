@@ -14,8 +14,9 @@ Run folder: ``config.json`` (resolved options), ``normalization.json`` (from the
 
 from __future__ import annotations
 
+import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -354,3 +355,41 @@ def train_dfnet(
         _finish(t, reason)
     barrier(ctx)
     return out
+
+
+def pose_run_path(out: str | Path) -> Path:
+    """Where :func:`train_dfnet_after_pose_run` keeps the pose-only run of the DFNet run ``out``: ``OUT-pose``."""
+    out = Path(out)
+    return out.with_name(f"{out.name}-pose")
+
+
+def train_dfnet_after_pose_run(
+    data: str | Path,
+    nerf_run: str | Path | None,
+    out: str | Path,
+    config: DfnetConfig,
+    pose_minutes: float,
+    resume: bool = False,
+    *,
+    force: bool = False,
+    renderer=None,
+    **options: Any,
+) -> Path:
+    """DFNet whose time budget (``config.minutes``) starts with a pose-only run: the PoseNet-style baseline's
+    settings (no render pairs, feature loss or RVS) for ``pose_minutes`` in :func:`pose_run_path`, then
+    :func:`train_dfnet` from its selected weights for the rest. On real frames with the ``cpu`` preset this
+    converges further at the same budget (docs/benchmarks.md, section ``redkitchen-warmup``). A finished pose
+    run is reused (unless ``force``); ``resume``, ``force`` and ``options`` (``device``, ``progress``) apply to
+    both runs, ``renderer`` to DFNet's."""
+    if config.minutes is None or not 0 < pose_minutes < config.minutes:
+        raise ConfigError(
+            f"--pose-warmup {pose_minutes} needs a time budget (--minutes) above it, got minutes={config.minutes}"
+        )
+    pose = pose_run_path(out)
+    metrics = pose / "metrics.json"
+    finished = metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
+    if force or not finished:
+        pose_cfg = replace(config, triplet="none", rvs=False, render_pairs=False, minutes=pose_minutes)
+        train_dfnet(data, None, pose, pose_cfg, resume and (pose / "checkpoint.pt").is_file(), force=force, **options)
+    cfg = replace(config, weights=str(pose / "model.pt"), minutes=config.minutes - pose_minutes)
+    return train_dfnet(data, nerf_run, out, cfg, resume, force=force, renderer=renderer, **options)
