@@ -22,7 +22,6 @@ takes at most 10 minutes of pipeline on 2 CPU cores (docs/benchmarks.md, section
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -109,11 +108,6 @@ def _eval_keys(m: dict) -> dict:
 
 def _resumable(run_dir: Path, resume: bool) -> bool:
     return resume and (run_dir / "checkpoint.pt").is_file()
-
-
-def _finished(apr_run: Path) -> bool:
-    metrics = apr_run / "metrics.json"
-    return metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
 
 
 def _evaluate_all(runs: dict[str, Path], cfg: DemoConfig, device: str | None) -> dict:
@@ -208,14 +202,14 @@ def demo_trainings(cfg: DemoConfig, **dfnet_overrides) -> DemoTrainings:
         nerf=nerf,
         nerf_w=dataclasses.replace(nerf, steps=cfg.nerfw_steps, appearance="frame"),
         dfnet=apr,
-        baseline=dataclasses.replace(apr, triplet="none", rvs=False, render_pairs=False, epochs=cfg.baseline_epochs),
+        baseline=dataclasses.replace(apr.pose_only(), epochs=cfg.baseline_epochs),
         finetune=dataclasses.replace(preset(FT_PRESETS, "demo"), epochs=cfg.finetune_epochs, minutes=None),
     )
 
 
 def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress: bool = True) -> list[Stage]:
     from dfnet.evaluation.report import write_report
-    from dfnet.training.dfnet import train_dfnet
+    from dfnet.training.dfnet import dfnet_run_finished, train_dfnet
     from dfnet.training.finetune import finetune
     from dfnet.training.nerf import train_nerf
 
@@ -237,7 +231,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         # a NeRF run writes model.pt at every periodic checkpoint, so only its own resume knows whether it is
         # done (resuming a finished one returns at once); a DFNet run's metrics.json also ends an interrupted run
         jobs = [job(train_nerf, scene, nerf, t.nerf, run=nerf)]
-        if not _finished(base):
+        if not dfnet_run_finished(base):
             jobs.append(job(train_dfnet, scene, None, base, t.baseline, run=base))
         if cfg.nerfw_steps > 0:  # last: on CPU it waits for a free core
             jobs.append(job(train_nerf, scene, nerfw, t.nerf_w, run=nerfw))

@@ -357,6 +357,12 @@ def train_dfnet(
     return out
 
 
+def dfnet_run_finished(out: str | Path) -> bool:
+    """Whether the DFNet run ``out`` has ended: its ``metrics.json`` is written, by a stop other than an interrupt."""
+    metrics = Path(out) / "metrics.json"
+    return metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
+
+
 def pose_run_path(out: str | Path) -> Path:
     """Where :func:`train_dfnet_after_pose_run` keeps the pose-only run of the DFNet run ``out``: ``OUT-pose``."""
     out = Path(out)
@@ -386,10 +392,8 @@ def train_dfnet_after_pose_run(
             f"--pose-warmup {pose_minutes} needs a time budget (--minutes) above it, got minutes={config.minutes}"
         )
     pose = pose_run_path(out)
-    metrics = pose / "metrics.json"
-    finished = metrics.is_file() and json.loads(metrics.read_text())["stop_reason"] != "interrupted"
-    if force or not finished:
-        pose_cfg = replace(config, triplet="none", rvs=False, render_pairs=False, minutes=pose_minutes)
+    if force or not dfnet_run_finished(pose):
+        pose_cfg = replace(config.pose_only(), minutes=pose_minutes)
         train_dfnet(data, None, pose, pose_cfg, resume and (pose / "checkpoint.pt").is_file(), force=force, **options)
     cfg = replace(config, weights=str(pose / "model.pt"), minutes=config.minutes - pose_minutes)
     return train_dfnet(data, nerf_run, out, cfg, resume, force=force, renderer=renderer, **options)

@@ -108,6 +108,10 @@ class DfnetConfig(Config):
         if self.minutes is not None and self.minutes <= 0:
             raise ConfigError(f"minutes must be positive, got {self.minutes}")
 
+    def pose_only(self) -> DfnetConfig:
+        """These settings without render pairs, feature loss and RVS: the PoseNet-style baseline."""
+        return replace(self, triplet="none", rvs=False, render_pairs=False)
+
     def to_dict(self) -> dict[str, Any]:
         d = super().to_dict()
         return {**d.pop("arch"), **d}
