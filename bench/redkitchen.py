@@ -76,6 +76,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
     w, data = a.work, str(a.data)
     out: list[Stage] = []
     setup = ("--dfnet-setup", str(a.dfnet_setup)) if a.dfnet_setup else ()
+    camera = ("--intrinsics", *(str(v) for v in a.intrinsics)) if a.intrinsics else ()
     for app in ("histogram", "frame", "none"):
         out.append(
             Stage(
@@ -96,6 +97,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         "--seed",
                         "0",
                         *setup,
+                        *camera,
                     ),
                     ("nerf", "eval", f"{w}/nerf-{app}", "--split", "test", "--json"),
                 ),
@@ -589,6 +591,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--weights", default="imagenet", help="ImageNet VGG16: imagenet (the cache) or a file")
     ap.add_argument("--dfnet-setup", default=str(SETUP), help="DFNet's alignment files ('' for automatic)")
     ap.add_argument("--nerf-steps", type=int, default=3000, help="NeRF-H steps (each appearance conditioning)")
+    ap.add_argument(
+        "--intrinsics",
+        type=float,
+        nargs=4,
+        default=None,
+        metavar=("FX", "FY", "CX", "CY"),
+        help="camera of the full-size images for NeRF-H and every stage built on it (default: the dataset's)",
+    )
     ap.add_argument("--budget", type=float, default=30.0, help="CPU-minutes of the baseline and of DFNet")
     ap.add_argument(
         "--pose-warmup",

@@ -78,14 +78,18 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
     assert "baseline run, DFNet below the baseline in 0 of 1 draws (room, seed) in median translation" in md
 
 
-def test_redkitchen_pose_warmup_splits_dfnet_budget(tmp_path):
-    def dfnet_stage(warmup):
+def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(tmp_path):
+    def stage(name, warmup=0.0, intrinsics=None):
         a = argparse.Namespace(
             work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
             pose_warmup=warmup, seeds=[0], finetune_minutes=1.0, refine_frames=2, refine_steps=2,
+            intrinsics=intrinsics,
         )  # fmt: skip
-        return next(st for st in redkitchen.stages(a) if st.name == "dfnet-s0")
+        return next(st for st in redkitchen.stages(a) if st.name == name)
 
-    assert "--pose-warmup" not in dfnet_stage(0).commands[0]
-    train, _ = dfnet_stage(6.0).commands
+    assert "--pose-warmup" not in stage("dfnet-s0").commands[0]
+    train, _ = stage("dfnet-s0", 6.0).commands
     assert train[train.index("--pose-warmup") + 1] == "6.0" and train[train.index("--minutes") + 1] == "30.0"
+    assert "--intrinsics" not in stage("nerf-histogram").commands[0]
+    nerf = stage("nerf-histogram", intrinsics=[525.0, 525.0, 320.0, 240.0]).commands[0]
+    assert nerf[nerf.index("--intrinsics") + 1 :][:4] == ("525.0", "525.0", "320.0", "240.0")

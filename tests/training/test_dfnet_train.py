@@ -146,6 +146,9 @@ def test_pose_run_first_then_dfnet_from_its_weights(scene, tmp_path):
     dfnet_cfg = json.loads((run / "config.json").read_text())["config"]
     assert dfnet_cfg["weights"] == str(pose / "model.pt") and dfnet_cfg["minutes"] == 6.0
     assert dfnet_cfg["triplet"] == "mining" and (run / "pairs.pt").is_file()
+    # the pose run regresses in DFNet's APR frame: the renderer's normalisation, not the automatic one
+    assert (pose / "normalization.json").read_text() == (run / "normalization.json").read_text()
+    assert json.loads((run / "normalization.json").read_text())["source"] == "identity"
     # rerunning (here: resuming the finished DFNet run) reuses the finished pose run as it is
     stamp = (pose / "model.pt").stat().st_mtime_ns
     again = {"resume": True, "renderer": FloorRenderer(), "progress": False}

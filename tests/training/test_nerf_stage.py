@@ -108,3 +108,34 @@ def test_grid_box_from_depth_is_inside_frustum_box_and_holds_cameras(scene):
     assert torch.all(box[0] >= fr[0] - 1e-5) and torch.all(box[1] <= fr[1] + 1e-5)
     assert torch.all(centres >= box[0]) and torch.all(centres <= box[1])
     assert (box[1] - box[0]).prod() < (fr[1] - fr[0]).prod()  # the depth maps tighten it
+
+
+def test_camera_override_is_kept_for_the_stages_built_on_the_run(scene, tmp_path):
+    from dfnet.data.loading import load_scene
+    from dfnet.data.normalization import Normalization
+
+    k = (13.0, 13.5, 8.0, 6.0)
+    run = train_nerf(scene, tmp_path / "k", dataclasses.replace(_cfg(intrinsics=k), steps=1), progress=False)
+    norm = Normalization.load(run / "normalization.json")
+    assert norm.intrinsics == k
+    again = load_scene(scene, normalization=norm)  # what DFNet, DFNet_dm and localization read
+    assert again.intrinsics.tolist() == [list(k)] * len(again)
+    assert again.normalization.intrinsics == k
+    assert load_scene(scene, normalization=norm, intrinsics=(9, 9, 8, 6)).intrinsics[0].tolist() == [9, 9, 8, 6]
+    assert load_scene(scene).intrinsics[0].tolist() != list(k)
+
+
+def test_sparsity_prior_lowers_density_where_no_ray_looks():
+    from dfnet.models.nerfh.appearance import Appearance
+    from dfnet.models.nerfh.grid import GridField, GridFieldConfig
+
+    cfg = GridFieldConfig(resolutions=(8,), proposal_resolution=4, sparsity_weight=1.0, sparsity_points=256)
+    field = GridField(Appearance("none", "lookup"), torch.tensor([[-1.0, -1, -1], [1, 1, 1]]), cfg)
+    assert torch.equal(field.random_point_density(3), field.random_point_density(3))  # drawn from the step
+    before = field.random_point_density(99).mean()
+    opt = torch.optim.Adam(field.parameters(), lr=0.05)
+    for step in range(20):
+        opt.zero_grad()
+        field.random_point_density(step).mean().backward()
+        opt.step()
+    assert field.random_point_density(99).mean() < 0.5 * before

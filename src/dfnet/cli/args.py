@@ -163,6 +163,14 @@ def dataclass_from_namespace(cls: type, ns: argparse.Namespace):
     return cls(**values)
 
 
+def check_intrinsics(values: tuple[float, ...] | None) -> None:
+    """``--intrinsics`` must be four numbers (fx fy cx cy) when given."""
+    if values is not None and len(values) != 4:
+        from dfnet.errors import ConfigError
+
+        raise ConfigError(f"--intrinsics takes 4 numbers (fx fy cx cy), got {len(values)}")
+
+
 def chosen_preset(presets: Mapping[str, Any], name: str, data: str | Path, device: str | None) -> str:
     """``name``, or for 'auto' the preset :func:`dfnet.config.auto_preset` picks for the dataset at ``data``
     (its :func:`dfnet.data.scene.scene_kind`) on ``device`` (CUDA or not)."""

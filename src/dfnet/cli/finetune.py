@@ -118,11 +118,10 @@ def format_localization(r) -> str:
 
 
 def run_localize(o: LocalizeOptions) -> int:
-    from dfnet.errors import ConfigError
+    from dfnet.cli.args import check_intrinsics
     from dfnet.localization.localize import localize_images
 
-    if o.intrinsics is not None and len(o.intrinsics) != 4:
-        raise ConfigError(f"--intrinsics takes 4 numbers (fx fy cx cy), got {len(o.intrinsics)}")
+    check_intrinsics(o.intrinsics)
     results = localize_images(
         o.run,
         list(o.images),

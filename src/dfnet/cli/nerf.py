@@ -43,6 +43,10 @@ class NerfTrainOptions:
         None, help="folder with DFNet's pose_avg_stats.txt and world_setup.json (default: the automatic normalisation)"
     )
     """DFNet alignment files."""
+    intrinsics: tuple[float, ...] | None = arg(
+        None, help="fx fy cx cy of the full-size images, replacing the dataset's (kept for the stages built on the run)"
+    )
+    """Camera override."""
     minutes: float | None = arg(None, help="training time budget in minutes")
     """Time budget."""
     steps: int | None = arg(None, help="number of steps (wins over --minutes)")
@@ -62,7 +66,7 @@ class NerfTrainOptions:
 def run_train(o: NerfTrainOptions) -> int:
     from dataclasses import replace
 
-    from dfnet.cli.args import chosen_preset
+    from dfnet.cli.args import check_intrinsics, chosen_preset
     from dfnet.config import preset
     from dfnet.training.nerf import train_nerf
     from dfnet.training.nerf_config import PRESETS
@@ -71,6 +75,7 @@ def run_train(o: NerfTrainOptions) -> int:
         from dfnet.errors import ConfigError
 
         raise ConfigError(f"--size takes two numbers H W, got {list(o.size)}")
+    check_intrinsics(o.intrinsics)
     name = chosen_preset(PRESETS, o.preset, o.data, o.device)
     logging.getLogger(__name__).info("dfnet nerf train: preset %s", name)
     cfg = preset(
@@ -83,6 +88,7 @@ def run_train(o: NerfTrainOptions) -> int:
         size_hw=o.size,
         split_rule=o.split_rule,
         dfnet_setup=o.dfnet_setup,
+        intrinsics=o.intrinsics,
     )
     if o.steps is not None or o.minutes is not None:
         cfg = replace(cfg, steps=o.steps, minutes=o.minutes)

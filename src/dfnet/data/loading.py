@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
@@ -71,11 +72,14 @@ def load_scene(
     ``format`` forces a parser (see :data:`FORMATS`); ``dfnet_setup`` is a folder with DFNet's
     ``pose_avg_stats.txt`` + ``world_setup.json``; ``normalization`` (e.g. a run's saved one) wins over
     both it and the automatic one (:mod:`dfnet.data.auto_normalization`). ``intrinsics`` overrides
-    (fx, fy, cx, cy) in pixels of the full-size images. ``trainskip``/``testskip`` subsample splits
+    (fx, fy, cx, cy) in pixels of the full-size images and is kept in the scene's normalisation; without it a
+    ``normalization`` that carries intrinsics applies them. ``trainskip``/``testskip`` subsample splits
     where the format has sequences. ``skip_missing`` drops frames whose image is missing (with a
     warning) instead of failing.
     """
     root = Path(path)
+    if intrinsics is None and normalization is not None:
+        intrinsics = normalization.intrinsics
     if trainskip < 1 or testskip < 1:
         raise ValueError("trainskip and testskip must be >= 1")
     if intrinsics is not None:
@@ -108,6 +112,8 @@ def load_scene(
         if depths is None and scene.points is not None and len(scene.points):
             depths = depths_of_points(scene.world_from_cam_raw[train], scene.points)
         norm = auto_normalization(scene.world_from_cam_raw[train], depths)
+    if intrinsics is not None:
+        norm = replace(norm, intrinsics=intrinsics)
     log.debug(
         "%s: %s scene, %d frames, splits %s, normalization %s",
         root,

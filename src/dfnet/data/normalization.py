@@ -10,6 +10,10 @@
 
 With DFNet's alignment files the values come from ``pose_avg_stats.txt`` and ``world_setup.json``;
 without them :func:`dfnet.data.auto_normalization.auto_normalization` computes them.
+
+A normalisation may also carry the camera (``intrinsics``) that replaces the dataset's own, when the dataset's
+is wrong for its colour images (7-Scenes: its published intrinsics are the depth camera's). Each run saves its
+normalisation, and every stage that reads the dataset with it sees the same camera.
 """
 
 from __future__ import annotations
@@ -61,6 +65,8 @@ class Normalization:
     far: float = 1.0
     source: Literal["dfnet-setup", "auto", "identity"] = "auto"
     """Where the values came from."""
+    intrinsics: tuple[float, float, float, float] | None = None
+    """(fx, fy, cx, cy) of the full-size images that replace the dataset's (None: the dataset's own)."""
 
     @staticmethod
     def identity(near: float = 0.0, far: float = 1.0) -> Normalization:
@@ -119,6 +125,7 @@ class Normalization:
             near=float(d["near"]),
             far=float(d["far"]),
             source=d.get("source", "auto"),
+            intrinsics=None if d.get("intrinsics") is None else tuple(float(v) for v in d["intrinsics"]),
         )
 
     def save(self, path: str | Path) -> None:

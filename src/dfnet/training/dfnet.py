@@ -385,8 +385,9 @@ def train_dfnet_after_pose_run(
     settings (no render pairs, feature loss or RVS) for ``pose_minutes`` in :func:`pose_run_path`, then
     :func:`train_dfnet` from its selected weights for the rest. On real frames with the ``cpu`` preset this
     converges further at the same budget (docs/benchmarks.md, section ``redkitchen-warmup``). A finished pose
-    run is reused (unless ``force``); ``resume``, ``force`` and ``options`` (``device``, ``progress``) apply to
-    both runs, ``renderer`` to DFNet's."""
+    run is reused (unless ``force``); ``resume``, ``force``, ``renderer`` and ``options`` (``device``,
+    ``progress``) apply to both runs. Both read the dataset with the NeRF-H run's normalisation: the pose run's
+    weights regress poses in DFNet's APR frame."""
     if config.minutes is None or not 0 < pose_minutes < config.minutes:
         raise ConfigError(
             f"--pose-warmup {pose_minutes} needs a time budget (--minutes) above it, got minutes={config.minutes}"
@@ -394,6 +395,8 @@ def train_dfnet_after_pose_run(
     pose = pose_run_path(out)
     if force or not dfnet_run_finished(pose):
         pose_cfg = replace(config.pose_only(), minutes=pose_minutes)
-        train_dfnet(data, None, pose, pose_cfg, resume and (pose / "checkpoint.pt").is_file(), force=force, **options)
+        # the NeRF-H run's normalisation fixes the APR frame, so both runs regress poses in the same frame
+        again = resume and (pose / "checkpoint.pt").is_file()
+        train_dfnet(data, nerf_run, pose, pose_cfg, again, force=force, renderer=renderer, **options)
     cfg = replace(config, weights=str(pose / "model.pt"), minutes=config.minutes - pose_minutes)
     return train_dfnet(data, nerf_run, out, cfg, resume, force=force, renderer=renderer, **options)

@@ -199,7 +199,8 @@ def _resolve(
 
 def _setup(data, run: Path, config: NerfTrainConfig, ckpt: dict | None, ctx: DistContext) -> NerfTraining:
     """Frames, run folder, field, optimiser and generator, restored from ``ckpt`` when resuming."""
-    scene = apply_split_rule(load_scene(data, dfnet_setup=config.dfnet_setup), config.split_rule)
+    scene = load_scene(data, dfnet_setup=config.dfnet_setup, intrinsics=config.intrinsics)
+    scene = apply_split_rule(scene, config.split_rule)
     hw = training_hw(scene, config)
     frames = load_frames(scene, config.split, hw)
     norm = scene.normalization

@@ -67,6 +67,9 @@ class NerfTrainConfig(Config):
     """How the scene's 'train'/'test' splits are made (:mod:`dfnet.data.splits`): its split files, or a rule."""
     dfnet_setup: str | None = None
     """Folder with DFNet's ``pose_avg_stats.txt`` + ``world_setup.json`` (None: the automatic normalisation)."""
+    intrinsics: tuple[float, float, float, float] | None = None
+    """(fx, fy, cx, cy) of the full-size images replacing the dataset's; saved in the run's normalisation, so the
+    stages built on this run use the same camera (7-Scenes colour images: 525 525 320 240, docs/training.md)."""
     grid: GridFieldConfig = dc_field(default_factory=GridFieldConfig)
     """Sizes and regulariser weights of the grid field."""
     transient_at_test: bool = True
@@ -102,10 +105,16 @@ PRESETS: dict[str, NerfTrainConfig] = {
     "7scenes": NerfTrainConfig(**_OFFICIAL, lrate_decay=0.754, steps=600 * 1000),
     "cambridge": NerfTrainConfig(**_OFFICIAL, lrate_decay=5.0, steps=600 * 1000),
     # Real frames on a CPU: the synthetic preset's grid field at 60x80 with a step budget instead of a
-    # wall-clock one (a shared CPU then changes nothing but the time it takes). The budget and what it reached
-    # on 7-Scenes redkitchen: docs/benchmarks.md, section redkitchen.
+    # wall-clock one (a shared CPU then changes nothing but the time it takes), plus the sparsity prior
+    # (on 7-Scenes redkitchen +0.15 dB on the held-out sequence3, +0.2 dB on test). What it reached:
+    # docs/benchmarks.md, section redkitchen-camera.
     "cpu": NerfTrainConfig(
-        lr=2e-2, lr_final=2e-3, grid=GridFieldConfig(view_dirs=False), size_hw=(60, 80), steps=3000, minutes=None
+        lr=2e-2,
+        lr_final=2e-3,
+        grid=GridFieldConfig(view_dirs=False, sparsity_weight=1e-3),
+        size_hw=(60, 80),
+        steps=3000,
+        minutes=None,
     ),
 }
 """Named presets: 'synthetic' (CPU, the embedded scene at 60x80, grid field); 'cpu' (real data without a GPU:

@@ -63,6 +63,11 @@ class GridFieldConfig:
     """Distortion-loss weight."""
     interlevel_weight: float = 1.0
     """Proposal (interlevel) loss weight."""
+    sparsity_weight: float = 0.0
+    """Weight of the mean static density at random points of the box (a sparsity prior, as in Plenoxels): space
+    no training ray sees gets no other gradient, so floaters there would block views from elsewhere."""
+    sparsity_points: int = 4096
+    """Random box points per step for the sparsity prior (drawn from the step number, so a resume repeats them)."""
 
 
 def _trunc_exp(x: Tensor) -> Tensor:
@@ -166,4 +171,14 @@ class GridField(RadianceField):
         terms["tv"] = cfg.tv_weight * tv
         terms["tv_proposal"] = cfg.tv_proposal_weight * total_variation(self.proposal, 3)
         extra = terms["interlevel"] + terms["distortion"] + terms["tv"] + terms["tv_proposal"]
+        if cfg.sparsity_weight:
+            terms["sparsity"] = cfg.sparsity_weight * self.random_point_density(step).mean()
+            extra = extra + terms["sparsity"]
         return loss + extra, terms
+
+    def random_point_density(self, step: int) -> Tensor:
+        """Static density at ``sparsity_points`` uniform points of the box, drawn from ``step``. Shape: (P,)."""
+        g = torch.Generator(device=self.aabb.device).manual_seed(step)
+        u = torch.rand(self.config.sparsity_points, 3, generator=g, device=self.aabb.device)
+        h = self.density_net(self._features(u * 2 - 1))
+        return _trunc_exp(h[:, 0] - 1.0)
