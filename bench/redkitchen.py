@@ -324,7 +324,8 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
     for p in sorted(work.glob("nerf-*/eval-test.json")):
         name, e = p.parent.name, json.loads(p.read_text())
         cfg = json.loads((p.parent / "config.json").read_text())["config"]
-        norm = json.loads((p.parent / "normalization.json").read_text()).get("source", "?")
+        norm_file = json.loads((p.parent / "normalization.json").read_text())
+        norm, camera = norm_file.get("source", "?"), norm_file.get("intrinsics")
         res["nerf"][name] = {
             "psnr": e["psnr"],
             "ssim": e["ssim"],
@@ -332,6 +333,7 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
             "steps": cfg.get("steps"),
             "appearance": cfg.get("appearance"),
             "normalization": norm,
+            "focal": None if camera is None else camera[0],
         }
     for p in sorted(work.glob("probe-*/eval-unlabeled.json")):  # recipe probes, scored on sequence3 (not test)
         cfg = json.loads((p.parent / "config.json").read_text())["config"]
@@ -386,6 +388,7 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
             name,
             r["appearance"],
             r["normalization"],
+            "the dataset's" if r.get("focal") is None else f"f = {r['focal']:g}",
             _fmt(r["steps"], "d"),
             _fmt(cpu.get(name), ".1f"),
             f"{r['psnr']:.2f}",
@@ -394,7 +397,8 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         for name, r in res["nerf"].items()
     ]
     lines += table(
-        ["run", "appearance", "normalisation", "steps", "CPU-min (train+eval)", "test PSNR (dB)", "SSIM"], rows
+        ["run", "appearance", "normalisation", "camera", "steps", "CPU-min (train+eval)", "test PSNR (dB)", "SSIM"],
+        rows,
     )
     if res.get("probes"):
         lines += [
