@@ -43,6 +43,7 @@ class FinetuneOptions:
         choices=Choices(f"{_CFG}.split_rule"),
     )
     lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
+    seed: int | None = arg(None, help="seed of the frame order (preset's: 0)")
     minutes: float | None = arg(None, help="training-time budget, minutes (counted across resumes)")
     epochs: int | None = arg(None, help="epoch budget (passes over the unlabeled frames)")
     budget_clock: str | None = arg(
@@ -64,7 +65,7 @@ def run_finetune(o: FinetuneOptions) -> int:
     from dfnet.training.unlabeled import parse_data_split
 
     name = chosen_preset(PRESETS, o.preset, parse_data_split(o.unlabeled)[0], o.device)
-    keys = ("matching", "cosine", "levels", "protocol", "split_rule", "lr", "budget_clock")
+    keys = ("matching", "cosine", "levels", "protocol", "split_rule", "lr", "seed", "budget_clock")
     cfg = with_budget(preset(PRESETS, name, **{k: getattr(o, k) for k in keys}), o.minutes, o.epochs)
     out = finetune(
         o.dfnet_run,
