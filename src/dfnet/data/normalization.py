@@ -53,7 +53,8 @@ def _conjugate_m(p: Tensor) -> Tensor:
 
 @dataclass(frozen=True)
 class Normalization:
-    """How the APR and NeRF frames derive from the raw frame (see the module docstring)."""
+    """How the APR and NeRF frames derive from the raw frame, and the camera that replaces the dataset's (see the
+    module docstring)."""
 
     avg_world_from_cam: tuple[tuple[float, ...], ...]
     """``A``: the 3x4 average camera-to-world pose, raw frame."""

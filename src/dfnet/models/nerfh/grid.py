@@ -6,7 +6,8 @@ density/colour/beta come from small heads on that feature plus the appearance co
 Sampling uses a **proposal volume**: a dense low-resolution density grid sampled on uniform bins,
 trained with the interlevel loss to bound the fine weights, from which a few fine bins per ray are
 resampled (empty space is skipped because the fine bins land near surfaces). Regularisers: total
-variation of the planes and the proposal, the distortion loss. Everything is plain PyTorch (CPU or GPU).
+variation of the planes and the proposal, the distortion loss, and optionally a sparsity prior (the density
+at random points of the box). Everything is plain PyTorch (CPU or GPU).
 
 Shapes: N rays, S samples, P points, C channels, L scales.
 """
