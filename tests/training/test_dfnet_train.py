@@ -90,24 +90,31 @@ def test_resume_continues_exactly(scene, tmp_path):
     assert _states_equal(a["model"], b["model"])
 
 
+class StopAfter:
+    """Pretends SIGINT arrives after 4 steps (mid-epoch: 3 steps per epoch)."""
+
+    def __init__(self):
+        self.n = 0
+
+    @property
+    def requested(self):
+        self.n += 1
+        return self.n > 4
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+
+class StopNow(StopAfter):
+    """Pretends SIGINT arrives before the first step's check."""
+
+    requested = True
+
+
 def test_interrupt_mid_epoch_then_resume(scene, tmp_path, monkeypatch):
-    class StopAfter:
-        """Pretends SIGINT arrives after 4 steps (mid-epoch: 3 steps per epoch)."""
-
-        def __init__(self):
-            self.n = 0
-
-        @property
-        def requested(self):
-            self.n += 1
-            return self.n > 4
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return None
-
     straight = train_dfnet(scene, None, tmp_path / "a", TINY, renderer=FloorRenderer(), progress=False)
     monkeypatch.setattr(stage_loop, "StopRequest", StopAfter)  # the stop signal of every stage's loop
     cut = train_dfnet(scene, None, tmp_path / "b", TINY, renderer=FloorRenderer(), progress=False)
@@ -133,7 +140,7 @@ def test_baseline_needs_no_nerf_and_options_are_checked(scene, tmp_path, monkeyp
         train_dfnet(scene, None, tmp_path / "bad2", TINY, progress=False)
 
 
-def test_pose_run_first_then_dfnet_from_its_weights(scene, tmp_path):
+def test_pose_run_first_then_dfnet_from_its_weights(scene, tmp_path, monkeypatch):
     cfg = replace(TINY, epochs=1, minutes=10.0)  # the epoch cap stops both runs; the split of minutes is checked
     run = train_dfnet_after_pose_run(
         scene, None, tmp_path / "dfnet", cfg, 4.0, renderer=FloorRenderer(), progress=False
@@ -156,6 +163,9 @@ def test_pose_run_first_then_dfnet_from_its_weights(scene, tmp_path):
     assert (pose / "model.pt").stat().st_mtime_ns == stamp
     with pytest.raises(ConfigError, match="time budget"):
         train_dfnet_after_pose_run(scene, None, tmp_path / "x", replace(cfg, minutes=None), 4.0, progress=False)
+    monkeypatch.setattr(stage_loop, "StopRequest", StopNow)  # Ctrl-C during the pose run: DFNet must not start
+    cut = train_dfnet_after_pose_run(scene, None, tmp_path / "cut", cfg, 4.0, renderer=FloorRenderer(), progress=False)
+    assert cut == tmp_path / "cut-pose" and not (tmp_path / "cut").exists()
     with pytest.raises(ConfigError, match="time budget"):
         train_dfnet_after_pose_run(scene, None, tmp_path / "x", cfg, 10.0, progress=False)
 

@@ -387,7 +387,8 @@ def train_dfnet_after_pose_run(
     converges further at the same budget (docs/benchmarks.md, section ``redkitchen-warmup``). A finished pose
     run is reused (unless ``force``); ``resume``, ``force``, ``renderer`` and ``options`` (``device``,
     ``progress``) apply to both runs. Both read the dataset with the NeRF-H run's normalisation: the pose run's
-    weights regress poses in DFNet's APR frame."""
+    weights regress poses in DFNet's APR frame. Returns the DFNet run, or the pose run when that was interrupted
+    (DFNet then has not started)."""
     if config.minutes is None or not 0 < pose_minutes < config.minutes:
         raise ConfigError(
             f"--pose-warmup {pose_minutes} needs a time budget (--minutes) above it, got minutes={config.minutes}"
@@ -398,5 +399,8 @@ def train_dfnet_after_pose_run(
         # the NeRF-H run's normalisation fixes the APR frame, so both runs regress poses in the same frame
         again = resume and (pose / "checkpoint.pt").is_file()
         train_dfnet(data, nerf_run, pose, pose_cfg, again, force=force, renderer=renderer, **options)
+        if not dfnet_run_finished(pose):  # interrupted: DFNet must not start from an unfinished pose run
+            log.warning("%s: the pose-only run was interrupted; rerun with --resume to continue it", pose)
+            return pose
     cfg = replace(config, weights=str(pose / "model.pt"), minutes=config.minutes - pose_minutes)
     return train_dfnet(data, nerf_run, out, cfg, resume, force=force, renderer=renderer, **options)
