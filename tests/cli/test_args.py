@@ -52,3 +52,17 @@ def test_top_level_help_imports_no_library():
         "build_parser(discover_commands()); assert 'torch' not in sys.modules, 'torch imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_multi_number_options_need_one_value_per_name(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    for argv, message in [
+        (["nerf", "train", str(tmp_path), "--out", out, "--size", "6"], "--size takes 2 numbers (H W), got [6]"),
+        (
+            ["nerf", "train", str(tmp_path), "--out", out, "--intrinsics", "525", "525", "320"],
+            "--intrinsics takes 4 numbers (fx fy cx cy), got [525.0, 525.0, 320.0]",
+        ),
+        (["retrieval", str(tmp_path), "--out", out, "--size", "6", "8", "10"], "--size takes 2 numbers (H W)"),
+    ]:
+        assert main(argv) != 0
+        assert message in capsys.readouterr().err

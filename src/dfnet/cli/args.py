@@ -163,12 +163,12 @@ def dataclass_from_namespace(cls: type, ns: argparse.Namespace):
     return cls(**values)
 
 
-def check_intrinsics(values: tuple[float, ...] | None) -> None:
-    """``--intrinsics`` must be four numbers (fx fy cx cy) when given."""
-    if values is not None and len(values) != 4:
+def check_numbers(option: str, values: tuple[float, ...] | None, names: tuple[str, ...]) -> None:
+    """A multi-number option (``--size H W``, ``--intrinsics fx fy cx cy``) has one value per name when given."""
+    if values is not None and len(values) != len(names):
         from dfnet.errors import ConfigError
 
-        raise ConfigError(f"--intrinsics takes 4 numbers (fx fy cx cy), got {len(values)}")
+        raise ConfigError(f"{option} takes {len(names)} numbers ({' '.join(names)}), got {list(values)}")
 
 
 def chosen_preset(presets: Mapping[str, Any], name: str, data: str | Path, device: str | None) -> str:

@@ -119,10 +119,10 @@ def format_localization(r) -> str:
 
 
 def run_localize(o: LocalizeOptions) -> int:
-    from dfnet.cli.args import check_intrinsics
+    from dfnet.cli.args import check_numbers
     from dfnet.localization.localize import localize_images
 
-    check_intrinsics(o.intrinsics)
+    check_numbers("--intrinsics", o.intrinsics, ("fx", "fy", "cx", "cy"))
     results = localize_images(
         o.run,
         list(o.images),

@@ -66,16 +66,13 @@ class NerfTrainOptions:
 def run_train(o: NerfTrainOptions) -> int:
     from dataclasses import replace
 
-    from dfnet.cli.args import check_intrinsics, chosen_preset
+    from dfnet.cli.args import check_numbers, chosen_preset
     from dfnet.config import preset
     from dfnet.training.nerf import train_nerf
     from dfnet.training.nerf_config import PRESETS
 
-    if o.size is not None and len(o.size) != 2:
-        from dfnet.errors import ConfigError
-
-        raise ConfigError(f"--size takes two numbers H W, got {list(o.size)}")
-    check_intrinsics(o.intrinsics)
+    check_numbers("--size", o.size, ("H", "W"))
+    check_numbers("--intrinsics", o.intrinsics, ("fx", "fy", "cx", "cy"))
     name = chosen_preset(PRESETS, o.preset, o.data, o.device)
     logging.getLogger(__name__).info("dfnet nerf train: preset %s", name)
     cfg = preset(

@@ -29,14 +29,13 @@ class RetrievalOptions:
 
 
 def run_retrieval(o: RetrievalOptions) -> int:
+    from dfnet.cli.args import check_numbers
     from dfnet.cli.dfnet import format_result
     from dfnet.device import pick_device
-    from dfnet.errors import ConfigError
     from dfnet.evaluation.retrieval import RetrievalConfig, build_retrieval
     from dfnet.evaluation.run_eval import evaluate_run
 
-    if o.size is not None and len(o.size) != 2:
-        raise ConfigError(f"--size takes two numbers H W, got {list(o.size)}")
+    check_numbers("--size", o.size, ("H", "W"))
     cfg = RetrievalConfig(
         descriptor=o.descriptor,
         weights=o.weights,
