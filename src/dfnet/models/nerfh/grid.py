@@ -75,6 +75,11 @@ def _trunc_exp(x: Tensor) -> Tensor:
     return torch.exp(x.clamp(max=11.0))
 
 
+def _static_density(h: Tensor) -> Tensor:
+    """Static density from the density head's output (its first channel, biased towards empty space)."""
+    return _trunc_exp(h[:, 0] - 1.0)
+
+
 class GridField(RadianceField):
     """Multi-scale factorised-plane field with a proposal volume (see the module docstring)."""
 
@@ -136,7 +141,7 @@ class GridField(RadianceField):
         n, s, _ = points.shape
         x, inside = self._unit(points.reshape(-1, 3))
         h = self.density_net(self._features(x))
-        sigma = (_trunc_exp(h[:, 0] - 1.0) * inside).reshape(n, s)
+        sigma = (_static_density(h) * inside).reshape(n, s)
         geo = h[:, 1:]
         a, t = self.split_cond(cond)
         col_in = [geo]
@@ -181,5 +186,4 @@ class GridField(RadianceField):
         """Static density at ``sparsity_points`` uniform points of the box, drawn from ``step``. Shape: (P,)."""
         g = torch.Generator(device=self.aabb.device).manual_seed(step)
         u = torch.rand(self.config.sparsity_points, 3, generator=g, device=self.aabb.device)
-        h = self.density_net(self._features(u * 2 - 1))
-        return _trunc_exp(h[:, 0] - 1.0)
+        return _static_density(self.density_net(self._features(u * 2 - 1)))
