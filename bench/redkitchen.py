@@ -52,8 +52,12 @@ def _budget(minutes: float) -> tuple[str, ...]:
     return ("--minutes", str(minutes), "--budget-clock", "process", "--device", "cpu")
 
 
-def _pose_only(data: str, out: str, seed: int, minutes: float) -> tuple[str, ...]:
-    """``dfnet train`` of the PoseNet-style baseline: DFNet's CPU preset without renders, feature loss and RVS."""
+POSE_ONLY = ("--triplet", "none", "--no-rvs", "--no-render-pairs")
+"""``dfnet train`` flags of the PoseNet-style baseline: DFNet's CPU preset without renders, feature loss and RVS."""
+
+
+def _train(data: str, out: str, seed: int, minutes: float, *flags: str) -> tuple[str, ...]:
+    """``dfnet train`` with the CPU preset, ``flags`` and a CPU-time budget."""
     return (
         "train",
         data,
@@ -61,10 +65,7 @@ def _pose_only(data: str, out: str, seed: int, minutes: float) -> tuple[str, ...
         out,
         "--preset",
         "cpu",
-        "--triplet",
-        "none",
-        "--no-rvs",
-        "--no-render-pairs",
+        *flags,
         "--seed",
         str(seed),
         "--no-progress",
@@ -116,7 +117,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             Stage(
                 f"baseline-s{s}",
                 (
-                    _pose_only(data, f"{w}/baseline-s{s}", s, a.budget),
+                    _train(data, f"{w}/baseline-s{s}", s, a.budget, *POSE_ONLY),
                     ("eval", f"{w}/baseline-s{s}", "--json", "--device", "cpu"),
                 ),
                 "eval-test.json",
@@ -128,21 +129,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             Stage(
                 f"dfnet-s{s}",
                 (
-                    (
-                        "train",
-                        data,
-                        "--nerf",
-                        f"{w}/nerf-histogram",
-                        "--out",
-                        f"{w}/dfnet-s{s}",
-                        "--preset",
-                        "cpu",
-                        *warmup,
-                        "--seed",
-                        str(s),
-                        "--no-progress",
-                        *_budget(a.budget),
-                    ),
+                    _train(data, f"{w}/dfnet-s{s}", s, a.budget, "--nerf", f"{w}/nerf-histogram", *warmup),
                     ("eval", f"{w}/dfnet-s{s}", "--json", "--device", "cpu"),
                 ),
                 "eval-test.json",
@@ -213,7 +200,53 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                 (run, "nerf-histogram"),
             )
         )
+    return out + _clean_stages(a)
+
+
+SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt", "unlabeled": "UnlabeledSplit.txt"}
+CLEAN_RUNS = ("dm-clean-feature", "dm-clean-photometric")
+LABELS = {
+    "labels-seq3": (("unlabeled",), POSE_ONLY, "1e-5"),
+    "continued": (("train",), (), "1e-4"),
+    "labels-train-seq3": (("train", "unlabeled"), (), "1e-4"),
+}
+"""What ground-truth labels for sequence3 would give, at DFNet_dm's budget from the same DFNet run: name ->
+(training splits, recipe flags, learning rate). 'labels-seq3': DFNet_dm's clean data and learning rate with
+the labels instead of direct matching (pose loss only); 'continued': DFNet's own recipe on its own training
+frames (the control: what the extra budget alone gives); 'labels-train-seq3': the same with sequence3's
+labelled frames added."""
+
+
+def _clean_stages(a: argparse.Namespace) -> list[Stage]:
+    """Why the clean protocol gains or not: sequence3's own errors before and after DFNet_dm, and the bound of
+    any use of sequence3's images (their ground-truth labels, :data:`LABELS`)."""
+    w, data, src = a.work, str(a.data), f"dfnet-s{a.seeds[0]}"
+    evals = tuple(("eval", f"{w}/{r}", "--split", "unlabeled", "--json", "--device", "cpu") for r in (src, *CLEAN_RUNS))
+    out = [Stage("unlabeled-eval", evals, STAGE_FILE, (src, *CLEAN_RUNS))]
+    for name, (splits, recipe, lr) in LABELS.items():
+        run, view = f"{w}/{name}", data if splits == ("train",) else f"{w}/views/{'+'.join(splits)}"
+        flags = ("--nerf", f"{w}/nerf-histogram", *recipe, "--weights", f"{w}/{src}/model.pt", "--lr", lr)
+        cmds = (
+            *((("@view", data, view, *splits),) if view != data else ()),
+            _train(view, run, a.seeds[0], a.finetune_minutes, *flags),
+            ("eval", run, "--json", "--device", "cpu"),
+            ("eval", run, "--split", "unlabeled", "--json", "--device", "cpu"),
+        )
+        out.append(Stage(name, cmds, "eval-unlabeled.json", (src, "nerf-histogram")))
     return out
+
+
+def view_one(data: Path, out: Path, splits: list[str]) -> None:
+    """A view of the 7-Scenes folder ``data`` whose training split is the sequences of ``splits`` (keys of
+    :data:`SPLIT_FILES`): symlinks to its sequences and camera file, its own split files; nothing copied."""
+    out.mkdir(parents=True, exist_ok=True)
+    for p in data.iterdir():
+        if p.name not in SPLIT_FILES.values() and not (out / p.name).is_symlink():
+            (out / p.name).symlink_to(p.resolve())
+    seqs = [seq for k in splits for seq in (data / SPLIT_FILES[k]).read_text().split()]
+    (out / SPLIT_FILES["train"]).write_text("\n".join(seqs) + "\n")
+    for k in ("test", "unlabeled"):
+        (out / SPLIT_FILES[k]).write_text((data / SPLIT_FILES[k]).read_text())
 
 
 def _children_cpu() -> float:
@@ -228,7 +261,7 @@ def run_stage(st: Stage, work: Path) -> dict:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     rec = {"commands": [], "cpu_s": [], "wall_s": []}
     for cmd in st.commands:
-        helper = {"@refine": "--refine-one", "@curves": "--curves-one"}.get(cmd[0])
+        helper = {"@refine": "--refine-one", "@curves": "--curves-one", "@view": "--view-one"}.get(cmd[0])
         argv = (
             [sys.executable, "-m", "bench.redkitchen", helper, *cmd[1:]]
             if helper
@@ -364,7 +397,76 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
         res.setdefault("curves", {})[p.parent.name[len("curves-") :]] = json.loads(p.read_text())
     for p in sorted(work.glob(f"*/{STAGE_FILE}")):
         res["cpu_min"][p.parent.name] = _cpu_min(work, p.parent.name)
+    res["clean"] = clean_diagnosis(work, a)
+    res["feature_vs_photometric"] = {
+        protocol: gap
+        for protocol in ("paper", "clean")
+        if (gap := median_gap(work, a.data, f"dm-{protocol}-feature", f"dm-{protocol}-photometric")) is not None
+    }
     return res
+
+
+def _frame_errors(work: Path, data: Path, run: str, split: str):
+    """Per-frame translation errors (m) of ``run``'s ``predictions-SPLIT.txt``, in the split's order."""
+    from dfnet.evaluation.compare import evaluate_matched
+
+    pred = work / run / f"predictions-{split}.txt"
+    return evaluate_matched(pred, data, gt_format="scene", split=split)[0].t_err_m if pred.is_file() else None
+
+
+def paired_median_gap(ea, eb, n: int = 2000) -> dict:
+    """Median of errors ``ea`` minus median of ``eb`` (the same frames), with a 95% interval from a paired
+    bootstrap over the frames (each resample draws the same frames for both), and the share of frames where
+    ``ea`` is lower."""
+    import numpy as np
+
+    ea, eb = np.asarray(ea, dtype=np.float64), np.asarray(eb, dtype=np.float64)
+    pick = np.random.default_rng(0).integers(0, len(ea), (n, len(ea)))
+    lo, hi = np.percentile(np.median(ea[pick], axis=1) - np.median(eb[pick], axis=1), [2.5, 97.5])
+    return {
+        "gap_m": float(np.median(ea) - np.median(eb)),
+        "ci95_m": [float(lo), float(hi)],
+        "a_better": float((ea < eb).mean()),
+    }
+
+
+def median_gap(work: Path, data: Path, a: str, b: str) -> dict | None:
+    """:func:`paired_median_gap` of runs ``a`` and ``b`` on the test frames (None until both are evaluated)."""
+    ea, eb = _frame_errors(work, data, a, "test"), _frame_errors(work, data, b, "test")
+    return None if ea is None or eb is None else paired_median_gap(ea, eb)
+
+
+def clean_diagnosis(work: Path, a: argparse.Namespace) -> dict:
+    """Sequence3's errors (all frames, and the frames DFNet_dm held out) and test errors of the DFNet run, the
+    clean DFNet_dm runs and the label runs (:data:`LABELS`); where the camera centres lie."""
+    import numpy as np
+
+    from dfnet.data.loading import load_scene
+    from dfnet.evaluation.oracle import oracle_errors
+    from dfnet.training.unlabeled import holdout_positions
+
+    scene = load_scene(a.data)
+    dist = {
+        f"{q}->{r}": float(np.median(oracle_errors(scene, q, r).t_err_m))
+        for q, r in (("test", "train"), ("test", "unlabeled"), ("unlabeled", "train"))
+    }
+    out: dict = {"median_distance_m": dist, "runs": {}}
+    cfg_file = work / CLEAN_RUNS[0] / "config.json"
+    if not cfg_file.is_file():
+        return out
+    cfg = json.loads(cfg_file.read_text())["config"]
+    held = holdout_positions(len(scene.split("unlabeled")), cfg["holdout_every"], cfg["max_holdout"])
+    for run in (f"dfnet-s{a.seeds[0]}", *CLEAN_RUNS, *LABELS):
+        seq3, test = _frame_errors(work, a.data, run, "unlabeled"), _load(work, run)
+        if seq3 is not None and test is not None:
+            out["runs"][run] = {
+                "test_t_m": test["median_t_m"],
+                "test_r_deg": test["median_r_deg"],
+                "seq3_t_m": float(np.median(seq3)),
+                "seq3_held_t_m": float(np.median(seq3[held])),
+            }
+    out["n_held"] = len(held)
+    return out
 
 
 def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
@@ -521,11 +623,65 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         rows = [[f"{m:g} m", *(f"{e[k]['trans'][i]:.4f}" for k in e)] for i, m in enumerate(c["trans_m"])]
         rows += [[f"{m:g} deg", *(f"{e[k]['rot'][i]:.4f}" for k in e)] for i, m in enumerate(c["rot_deg"])]
         lines += table(["offset", *e], rows)
+    lines += clean_markdown(res, a)
     lines += ["", "Targets of issue 16 on these runs:", "", *targets(res, a)]
     missing = [s.name for s in stages(a) if s.name not in cpu and (a.expect is None or s.name in a.expect)]
     if missing:
         lines += ["", f"Not run yet (no result in the work folder): {', '.join(missing)}."]
     return "\n".join(lines)
+
+
+TRAINED_ON = {
+    "dm-clean-feature": "sequence3's images, L_dm (DFNet_dm)",
+    "dm-clean-photometric": "sequence3's images, photometric",
+    "labels-seq3": f"sequence3 with its ground-truth poses (the pose loss, lr {LABELS['labels-seq3'][2]})",
+    "continued": f"DFNet's recipe on its own training frames (lr {LABELS['continued'][2]})",
+    "labels-train-seq3": "the same, sequence3's frames and labels added",
+}
+
+
+def _gap(g: dict) -> str:
+    lo, hi = g["ci95_m"]
+    return (
+        f"{g['gap_m']:+.4f} m (95% interval {lo:+.4f} to {hi:+.4f}; feature lower on {g['a_better']:.0%} of the frames)"
+    )
+
+
+def clean_markdown(res: dict, a: argparse.Namespace) -> list[str]:
+    """The clean-protocol diagnosis and the paired feature-photometric gaps."""
+    c, src, lines = res.get("clean") or {}, f"dfnet-s{a.seeds[0]}", []
+    if c.get("runs"):
+        d = c["median_distance_m"]
+        lines += [
+            "",
+            f"Where the clean protocol's frames are (median distance to the nearest camera of another split): test "
+            f"to train {d['test->train']:.3f} m, test to sequence3 {d['test->unlabeled']:.3f} m, sequence3 to train "
+            f"{d['unlabeled->train']:.3f} m. Each row below trains {a.finetune_minutes} CPU-min from `{src}`:",
+            "",
+        ]
+        rows = [
+            [
+                run,
+                TRAINED_ON.get(run, "- (the start)"),
+                f"{r['seq3_t_m']:.3f}",
+                f"{r['seq3_held_t_m']:.3f}",
+                f"{r['test_t_m']:.3f} / {r['test_r_deg']:.2f}",
+            ]
+            for run, r in c["runs"].items()
+        ]
+        lines += table(
+            [
+                "run",
+                "trained on",
+                "sequence3 median t (m)",
+                f"the {c['n_held']} sequence3 frames DFNet_dm held out (m)",
+                "test median t (m) / r (deg)",
+            ],
+            rows,
+        )
+    for protocol, g in res.get("feature_vs_photometric", {}).items():
+        lines += ["", f"Feature minus photometric DFNet_dm ({protocol}), median test translation: {_gap(g)}."]
+    return lines
 
 
 def _check(ok: bool) -> str:
@@ -565,10 +721,11 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
                 )
         f, ph = poses.get(f"dm-{protocol}-feature"), poses.get(f"dm-{protocol}-photometric")
         if f is not None and ph is not None:
+            g = res.get("feature_vs_photometric", {}).get(protocol)
             out.append(
                 f"- feature DFNet_dm ({protocol}) at least as good as photometric in median translation: "
-                f"{f['median_t_m']:.3f} against {ph['median_t_m']:.3f} m, "
-                f"{_check(f['median_t_m'] <= ph['median_t_m'])}."
+                f"{f['median_t_m']:.3f} against {ph['median_t_m']:.3f} m"
+                f"{'' if g is None else ' (gap ' + _gap(g) + ')'}, {_check(f['median_t_m'] <= ph['median_t_m'])}."
             )
     for run, r in res["refine"].items():
         if run.startswith("dm-"):
@@ -588,6 +745,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     if argv[:1] == ["--curves-one"]:
         curves_one(Path(argv[1]), int(argv[2]), int(argv[3]))
+        return
+    if argv[:1] == ["--view-one"]:
+        view_one(Path(argv[1]), Path(argv[2]), argv[3:])
         return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=DATA)

@@ -93,3 +93,46 @@ def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(
     assert "--intrinsics" not in stage("nerf-histogram").commands[0]
     nerf = stage("nerf-histogram", intrinsics=[525.0, 525.0, 320.0, 240.0]).commands[0]
     assert nerf[nerf.index("--intrinsics") + 1 :][:4] == ("525.0", "525.0", "320.0", "240.0")
+
+
+def test_redkitchen_label_bounds_train_on_a_view_with_sequence3_as_training_split(tmp_path):
+    data = tmp_path / "data"
+    for seq in ("seq-01", "seq-02", "seq-03"):
+        (data / seq).mkdir(parents=True)
+    for name, seqs in (
+        ("TrainSplit.txt", "sequence1"),
+        ("TestSplit.txt", "sequence2"),
+        ("UnlabeledSplit.txt", "sequence3"),
+    ):
+        (data / name).write_text(seqs + "\n")
+    (data / "camera-intrinsics.txt").write_text("525 0 320\n0 525 240\n0 0 1\n")
+    redkitchen.view_one(data, tmp_path / "view", ["train", "unlabeled"])
+    view = tmp_path / "view"
+    assert (view / "TrainSplit.txt").read_text().split() == ["sequence1", "sequence3"]
+    assert (view / "UnlabeledSplit.txt").read_text() == "sequence3\n"
+    assert (view / "seq-03").is_symlink() and (view / "seq-03").resolve() == (data / "seq-03").resolve()
+    assert not (view / "TrainSplit.txt").is_symlink() and (data / "TrainSplit.txt").read_text() == "sequence1\n"
+
+    a = argparse.Namespace(
+        work=tmp_path, data=data, dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0, pose_warmup=0.0,
+        seeds=[0], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None,
+    )  # fmt: skip
+    by_name = {st.name: st for st in redkitchen.stages(a)}
+    view_cmd, train, *evals = by_name["labels-seq3"].commands
+    assert view_cmd == ("@view", str(data), f"{tmp_path}/views/unlabeled", "unlabeled")
+    assert train[1] == f"{tmp_path}/views/unlabeled" and set(redkitchen.POSE_ONLY) <= set(train)
+    assert train[train.index("--weights") + 1] == f"{tmp_path}/dfnet-s0/model.pt"
+    assert train[train.index("--lr") + 1] == "1e-5" and train[train.index("--minutes") + 1] == "5.0"
+    assert evals[-1][evals[-1].index("--split") + 1] == "unlabeled"
+    continued = by_name["continued"].commands[0]
+    assert continued[1] == str(data) and "--no-rvs" not in continued
+
+
+def test_paired_median_gap_interval_excludes_zero_only_for_a_consistent_gap():
+    base = [0.01 * i for i in range(1, 101)]
+    same = redkitchen.paired_median_gap(base, base)
+    assert same["gap_m"] == 0.0 and same["ci95_m"] == [0.0, 0.0] and same["a_better"] == 0.0
+    lower = redkitchen.paired_median_gap([e - 0.005 for e in base], base)
+    assert abs(lower["gap_m"] + 0.005) < 1e-9 and lower["ci95_m"][1] < 0 and lower["a_better"] == 1.0
+    shuffled = redkitchen.paired_median_gap(base[::-1], base)  # the same errors on other frames: no gap
+    assert shuffled["gap_m"] == 0.0 and shuffled["ci95_m"][0] < 0 < shuffled["ci95_m"][1]

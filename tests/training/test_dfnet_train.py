@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+import dfnet.training.dfnet as dfnet_stage
 import dfnet.training.loop as stage_loop
 from dfnet.checkpoint import load_checkpoint
 from dfnet.errors import ConfigError
@@ -138,6 +139,27 @@ def test_baseline_needs_no_nerf_and_options_are_checked(scene, tmp_path, monkeyp
         train_dfnet(scene, None, tmp_path / "bad", replace(base, triplet="mining"), progress=False)
     with pytest.raises(ConfigError, match="NeRF-H run"):
         train_dfnet(scene, None, tmp_path / "bad2", TINY, progress=False)
+
+
+def test_cosine_schedule_lowers_the_rate_along_the_epoch_budget(scene, tmp_path, monkeypatch):
+    base = replace(TINY, triplet="none", rvs=False, render_pairs=False, epochs=3)
+    seen = []
+    real_step = dfnet_stage.train_step
+
+    def spy(model, opt, *args):
+        seen.append(opt.param_groups[0]["lr"])
+        return real_step(model, opt, *args)
+
+    monkeypatch.setattr(dfnet_stage, "train_step", spy)
+    train_dfnet(scene, None, tmp_path / "cos", replace(base, lr_schedule="cosine", lr_final=0.01), progress=False)
+    n = len(seen)  # 3 epochs of 14 // 4 batches; step k runs at k / n of the budget
+    expected = [1e-3 * (0.01 + 0.99 * 0.5 * (1 + np.cos(np.pi * k / n))) for k in range(n)]
+    assert n == 9 and np.allclose(seen, expected) and seen[0] == 1e-3 and seen[-1] < 0.05e-3
+    seen.clear()
+    train_dfnet(scene, None, tmp_path / "plateau", base, progress=False)
+    assert seen == [1e-3] * 9  # the plateau rule (patience 50 epochs) has not lowered it
+    with pytest.raises(ConfigError, match="lr_final"):
+        train_dfnet(scene, None, tmp_path / "bad", replace(base, lr_final=0.0), progress=False)
 
 
 def test_pose_run_first_then_dfnet_from_its_weights(scene, tmp_path, monkeypatch):

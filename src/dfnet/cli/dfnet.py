@@ -51,6 +51,12 @@ class TrainOptions:
     )
     batch_size: int | None = arg(None, help="frames per batch")
     lr: float | None = arg(None, help="Adam learning rate")
+    lr_schedule: str | None = arg(
+        None,
+        help="learning-rate schedule: plateau (the paper's, on the validation loss) or cosine (to a hundredth "
+        "of --lr as the budget is spent)",
+        choices=Choices(f"{_CFG}.lr_schedule"),
+    )
     split_rule: str | None = arg(
         None,
         help="train/test split: the dataset's split files, even frames train / odd frames test, or llff "
@@ -84,6 +90,7 @@ def run_train(o: TrainOptions) -> int:
         "epochs",
         "batch_size",
         "lr",
+        "lr_schedule",
         "split_rule",
         "seed",
         "budget_clock",

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -72,7 +73,8 @@ def _end_epoch(out: Path, model, sched, st: LoopState, val, train_terms: dict, c
     if len(val[0]):
         v = validate(model, *val)
         rec.update(v)
-        sched.step(v["val_loss"])
+        if cfg.lr_schedule == "plateau":
+            sched.step(v["val_loss"])
         if v["val_loss"] < st.best_val:
             st.best_val, st.best_epoch, st.since_best = v["val_loss"], st.epoch, 0
             if write:
@@ -240,12 +242,21 @@ def _start_epoch(t: DfnetTraining, loop: Loop) -> None:
     loop.bar.set_description("training")
 
 
+def _cosine_lr(t: DfnetTraining, spent: float) -> None:
+    """The 'cosine' schedule's rate once ``spent`` (0 to 1) of the budget is used."""
+    final = t.cfg.lr_final
+    for g in t.opt.param_groups:
+        g["lr"] = t.cfg.lr * (final + (1 - final) * 0.5 * (1 + math.cos(math.pi * spent)))
+
+
 def _batches(t: DfnetTraining, loop: Loop) -> tuple[dict[str, float], int, bool]:
     """The rest of the epoch's batches, until the epoch ends, a stop signal or the time budget.
     Returns the summed loss terms, the number of batches done and whether the time ran out."""
     st, bsz, sums, first, over = t.st, t.batch_size, {}, t.st.batch, False
     for b in range(st.batch, t.n_batches):
         idx = st.perm[b * bsz : (b + 1) * bsz].to(t.ctx.device)
+        if t.cfg.lr_schedule == "cosine":
+            _cosine_lr(t, loop.budget.spent(st.steps, st.epoch + b / t.n_batches, loop.elapsed))
         for k, v in train_step(t.model, t.opt, t.data, idx, t.cfg, t.ctx, st.steps).items():
             sums[k] = sums.get(k, 0.0) + v
         st.steps += 1

@@ -75,6 +75,12 @@ class DfnetConfig(Config):
     """ReduceLROnPlateau factor on the validation loss (paper: 0.95)."""
     plateau_patience: int = 50
     """ReduceLROnPlateau patience, epochs (paper: 50)."""
+    lr_schedule: Literal["plateau", "cosine"] = "plateau"
+    """'plateau': ReduceLROnPlateau on the validation loss (the paper); 'cosine': the rate falls along a half
+    cosine from ``lr`` to ``lr * lr_final`` as the budget is spent (the epochs or the minutes, whichever is
+    further along), for budgets far shorter than the paper's, in which the plateau rule barely lowers it."""
+    lr_final: float = 0.01
+    """The 'cosine' schedule's last rate, as a fraction of ``lr``."""
     early_stop_patience: int = 200
     """Stop after this many epochs without a better validation loss (paper: 200)."""
     epochs: int = 2000
@@ -107,6 +113,8 @@ class DfnetConfig(Config):
             raise ConfigError("rvs_every and epochs must be >= 1")
         if self.minutes is not None and self.minutes <= 0:
             raise ConfigError(f"minutes must be positive, got {self.minutes}")
+        if not 0 < self.lr_final <= 1:
+            raise ConfigError(f"lr_final must be in (0, 1], got {self.lr_final}")
 
     def pose_only(self) -> DfnetConfig:
         """These settings without render pairs, feature loss and RVS: the PoseNet-style baseline."""

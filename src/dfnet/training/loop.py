@@ -74,6 +74,10 @@ class Budget:
     def done(self, steps: int = 0, epochs: float = 0, elapsed: float = 0.0) -> bool:
         return any(f >= 1 for f in self.fractions(steps, epochs, elapsed).values())
 
+    def spent(self, steps: int = 0, epochs: float = 0, elapsed: float = 0.0) -> float:
+        """How much of the budget is used: the fraction of the limit furthest along (at most 1)."""
+        return min(1.0, max(self.fractions(steps, epochs, elapsed).values()))
+
     def binding(self, steps: int = 0, epochs: float = 0, elapsed: float = 0.0) -> str:
         """The limit that ends the run first at the rates so far: the one furthest along."""
         f = self.fractions(steps, epochs, elapsed)
