@@ -643,7 +643,7 @@ TRAINED_ON = {
 def _gap(g: dict) -> str:
     lo, hi = g["ci95_m"]
     return (
-        f"{g['gap_m']:+.4f} m (95% interval {lo:+.4f} to {hi:+.4f}; feature lower on {g['a_better']:.0%} of the frames)"
+        f"{g['gap_m']:+.4f} m, 95% interval {lo:+.4f} to {hi:+.4f}, feature lower on {g['a_better']:.0%} of the frames"
     )
 
 
