@@ -112,12 +112,13 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             "eval-test.json",
         )
     )
+    schedule = ("--lr-schedule", a.lr_schedule) if a.lr_schedule else ()
     for s in a.seeds:
         out.append(
             Stage(
                 f"baseline-s{s}",
                 (
-                    _train(data, f"{w}/baseline-s{s}", s, a.budget, *POSE_ONLY),
+                    _train(data, f"{w}/baseline-s{s}", s, a.budget, *POSE_ONLY, *schedule),
                     ("eval", f"{w}/baseline-s{s}", "--json", "--device", "cpu"),
                 ),
                 "eval-test.json",
@@ -129,7 +130,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             Stage(
                 f"dfnet-s{s}",
                 (
-                    _train(data, f"{w}/dfnet-s{s}", s, a.budget, "--nerf", f"{w}/nerf-histogram", *warmup),
+                    _train(data, f"{w}/dfnet-s{s}", s, a.budget, "--nerf", f"{w}/nerf-histogram", *warmup, *schedule),
                     ("eval", f"{w}/dfnet-s{s}", "--json", "--device", "cpu"),
                 ),
                 "eval-test.json",
@@ -549,9 +550,10 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         if a.pose_warmup > 0
         else ""
     )
+    schedule = f" with `--lr-schedule {a.lr_schedule}`" if a.lr_schedule else ""
     lines += [
         "",
-        f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`, {a.budget} CPU-min each{warmup}; "
+        f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`{schedule}, {a.budget} CPU-min each{warmup}; "
         f"DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`):",
         "",
     ]
@@ -770,6 +772,12 @@ def main(argv: list[str] | None = None) -> None:
         default=0.0,
         help="CPU-minutes of DFNet's budget spent first on a pose-only run (the baseline's recipe) that DFNet "
         "then starts from (0: DFNet from its initial weights)",
+    )
+    ap.add_argument(
+        "--lr-schedule",
+        choices=("plateau", "cosine"),
+        default=None,
+        help="learning-rate schedule of the baseline and DFNet (default: the cpu preset's)",
     )
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--finetune-minutes", type=float, default=5.0, help="CPU-minutes of each DFNet_dm run")

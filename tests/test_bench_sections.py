@@ -79,17 +79,21 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
 
 
 def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(tmp_path):
-    def stage(name, warmup=0.0, intrinsics=None):
+    def stage(name, warmup=0.0, intrinsics=None, lr_schedule=None):
         a = argparse.Namespace(
             work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
             pose_warmup=warmup, seeds=[0], finetune_minutes=1.0, refine_frames=2, refine_steps=2,
-            intrinsics=intrinsics,
+            intrinsics=intrinsics, lr_schedule=lr_schedule,
         )  # fmt: skip
         return next(st for st in redkitchen.stages(a) if st.name == name)
 
     assert "--pose-warmup" not in stage("dfnet-s0").commands[0]
     train, _ = stage("dfnet-s0", 6.0).commands
     assert train[train.index("--pose-warmup") + 1] == "6.0" and train[train.index("--minutes") + 1] == "30.0"
+    assert "--lr-schedule" not in stage("baseline-s0").commands[0]
+    for name in ("baseline-s0", "dfnet-s0"):
+        train = stage(name, lr_schedule="cosine").commands[0]
+        assert train[train.index("--lr-schedule") + 1] == "cosine"
     assert "--intrinsics" not in stage("nerf-histogram").commands[0]
     nerf = stage("nerf-histogram", intrinsics=[525.0, 525.0, 320.0, 240.0]).commands[0]
     assert nerf[nerf.index("--intrinsics") + 1 :][:4] == ("525.0", "525.0", "320.0", "240.0")
@@ -115,7 +119,7 @@ def test_redkitchen_label_bounds_train_on_a_view_with_sequence3_as_training_spli
 
     a = argparse.Namespace(
         work=tmp_path, data=data, dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0, pose_warmup=0.0,
-        seeds=[0], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None,
+        seeds=[0], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None, lr_schedule=None,
     )  # fmt: skip
     by_name = {st.name: st for st in redkitchen.stages(a)}
     view_cmd, train, *evals = by_name["labels-seq3"].commands
