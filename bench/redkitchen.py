@@ -551,10 +551,11 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         else ""
     )
     schedule = f" with `--lr-schedule {a.lr_schedule}`" if a.lr_schedule else ""
+    dm = f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`" if "dm-paper-feature" in cpu else ""
     lines += [
         "",
-        f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`{schedule}, {a.budget} CPU-min each{warmup}; "
-        f"DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`):",
+        f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`{schedule}, {a.budget} CPU-min each"
+        f"{warmup}{dm}):",
         "",
     ]
     rows = []
