@@ -352,6 +352,7 @@ def _mean(rows: list[dict], key: str) -> float | None:
 
 def collect(work: Path, a: argparse.Namespace) -> dict:
     from dfnet.data.loading import load_scene
+    from dfnet.evaluation.compare import scene_ground_truth
     from dfnet.evaluation.oracle import oracle_summary
 
     res: dict = {"nerf": {}, "poses": {}, "refine": {}, "cpu_min": {}}
@@ -379,7 +380,8 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
             "steps": m["steps"],
             "unlabeled": json.loads(p.read_text()),
         }
-    res["poses"]["oracle"] = oracle_summary(load_scene(a.data), "test")
+    scene = load_scene(a.data)
+    res["poses"]["oracle"] = oracle_summary(scene, "test")
     for name in [
         "retrieval",
         "retrieval-dfnet",
@@ -398,21 +400,24 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
         res.setdefault("curves", {})[p.parent.name[len("curves-") :]] = json.loads(p.read_text())
     for p in sorted(work.glob(f"*/{STAGE_FILE}")):
         res["cpu_min"][p.parent.name] = _cpu_min(work, p.parent.name)
-    res["clean"] = clean_diagnosis(work, a)
+    truth = {split: scene_ground_truth(a.data, split)[0] for split in ("test", "unlabeled")}
+    res["clean"] = clean_diagnosis(work, a, scene, truth)
     res["feature_vs_photometric"] = {
         protocol: gap
         for protocol in ("paper", "clean")
-        if (gap := median_gap(work, a.data, f"dm-{protocol}-feature", f"dm-{protocol}-photometric")) is not None
+        if (gap := median_gap(work, truth, f"dm-{protocol}-feature", f"dm-{protocol}-photometric")) is not None
     }
     return res
 
 
-def _frame_errors(work: Path, data: Path, run: str, split: str):
-    """Per-frame translation errors (m) of ``run``'s ``predictions-SPLIT.txt``, in the split's order."""
-    from dfnet.evaluation.compare import evaluate_matched
+def _frame_errors(work: Path, truth: dict, run: str, split: str):
+    """Per-frame translation errors (m) of ``run``'s ``predictions-SPLIT.txt`` against ``truth[split]`` (the
+    split's ground-truth :class:`PoseFile`), in the split's order; None until the run is evaluated there."""
+    from dfnet.evaluation.compare import match_pose_files
+    from dfnet.evaluation.posefiles import read_poses
 
     pred = work / run / f"predictions-{split}.txt"
-    return evaluate_matched(pred, data, gt_format="scene", split=split)[0].t_err_m if pred.is_file() else None
+    return match_pose_files(read_poses(pred), truth[split]).t_err_m if pred.is_file() else None
 
 
 def paired_median_gap(ea, eb, n: int = 2000) -> dict:
@@ -431,22 +436,20 @@ def paired_median_gap(ea, eb, n: int = 2000) -> dict:
     }
 
 
-def median_gap(work: Path, data: Path, a: str, b: str) -> dict | None:
+def median_gap(work: Path, truth: dict, a: str, b: str) -> dict | None:
     """:func:`paired_median_gap` of runs ``a`` and ``b`` on the test frames (None until both are evaluated)."""
-    ea, eb = _frame_errors(work, data, a, "test"), _frame_errors(work, data, b, "test")
+    ea, eb = _frame_errors(work, truth, a, "test"), _frame_errors(work, truth, b, "test")
     return None if ea is None or eb is None else paired_median_gap(ea, eb)
 
 
-def clean_diagnosis(work: Path, a: argparse.Namespace) -> dict:
+def clean_diagnosis(work: Path, a: argparse.Namespace, scene, truth: dict) -> dict:
     """Sequence3's errors (all frames, and the frames DFNet_dm held out) and test errors of the DFNet run, the
-    clean DFNet_dm runs and the label runs (:data:`LABELS`); where the camera centres lie."""
+    clean DFNet_dm runs and the label runs (:data:`LABELS`); where the camera centres of ``scene`` lie."""
     import numpy as np
 
-    from dfnet.data.loading import load_scene
     from dfnet.evaluation.oracle import oracle_errors
     from dfnet.training.unlabeled import holdout_positions
 
-    scene = load_scene(a.data)
     dist = {
         f"{q}->{r}": float(np.median(oracle_errors(scene, q, r).t_err_m))
         for q, r in (("test", "train"), ("test", "unlabeled"), ("unlabeled", "train"))
@@ -458,7 +461,7 @@ def clean_diagnosis(work: Path, a: argparse.Namespace) -> dict:
     cfg = json.loads(cfg_file.read_text())["config"]
     held = holdout_positions(len(scene.split("unlabeled")), cfg["holdout_every"], cfg["max_holdout"])
     for run in (f"dfnet-s{a.seeds[0]}", *CLEAN_RUNS, *LABELS):
-        seq3, test = _frame_errors(work, a.data, run, "unlabeled"), _load(work, run)
+        seq3, test = _frame_errors(work, truth, run, "unlabeled"), _load(work, run)
         if seq3 is not None and test is not None:
             out["runs"][run] = {
                 "test_t_m": test["median_t_m"],

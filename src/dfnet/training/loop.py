@@ -207,7 +207,7 @@ class Progress:
         if self._bar is None:
             return
         kind = self.budget.binding(steps, epochs, elapsed)
-        frac = min(1.0, self.budget.fractions(steps, epochs, elapsed)[kind])
+        frac = self.budget.spent(steps, epochs, elapsed)
         now = time.monotonic()
         if self._start is None:
             self._start = (now, frac)
