@@ -33,6 +33,12 @@ def test_cpu_budgets_do_not_depend_on_a_shared_machine():
     assert FINETUNE_PRESETS["cpu"].budget_clock == "process" and FINETUNE_PRESETS["cpu"].minutes is not None
 
 
+def test_cpu_schedules_follow_the_budget_and_the_paper_presets_keep_the_plateau_rule():
+    # a few tens of epochs: the plateau rule would barely lower the rate (docs/benchmarks.md, redkitchen-cosine)
+    assert DFNET_PRESETS["cpu"].lr_schedule == DFNET_PRESETS["synthetic"].lr_schedule == "cosine"
+    assert DFNET_PRESETS["7scenes"].lr_schedule == DFNET_PRESETS["cambridge"].lr_schedule == "plateau"
+
+
 def test_demo_keeps_its_own_finetune_settings():
     assert FINETUNE_PRESETS["demo"].budget_clock == "wall" and FINETUNE_PRESETS["demo"].minutes == 1.5
 

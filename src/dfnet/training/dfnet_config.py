@@ -145,7 +145,8 @@ PRESETS: dict[str, DfnetConfig] = {
     # 60x80 input, renders at 30x40 (the paper's 1/4 ratio would be 15x20: too coarse), random init (ImageNet
     # weights exist only for the full width: synthetic-imagenet below), schedules scaled to the few tens of
     # epochs CPU minutes allow, the paper's 7-Scenes RVS ranges (+-0.2 m / +-10 deg), learning rate 5e-4 (from
-    # random init the paper's 1e-4 under-fits in CPU minutes), the feature loss at weight 0.03 (at the official 1
+    # random init the paper's 1e-4 under-fits in CPU minutes) falling along a half cosine over the budget (in so
+    # few epochs the paper's plateau rule barely lowers it), the feature loss at weight 0.03 (at the official 1
     # it slows the pose regression of this thin random-init backbone; chosen on held-out frames), RVS refreshed
     # every 5 epochs, and exposure jitter of +-1 stop (the test and unlabeled sequences are shot at exposures
     # outside the training range). The measurements behind these choices: docs/benchmarks.md, "Measurements
@@ -161,6 +162,7 @@ PRESETS: dict[str, DfnetConfig] = {
         exposure_jitter=1.0,
         rvs_every=5,
         plateau_patience=10,
+        lr_schedule="cosine",
         early_stop_patience=40,
         epochs=400,
         minutes=2.0,
