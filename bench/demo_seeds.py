@@ -1,4 +1,4 @@
-"""The demo's first link over rooms and seeds: the PoseNet-style baseline against DFNet at the demo's counts.
+"""The demo's first links over rooms and seeds: the PoseNet-style baseline, DFNet and DFNet_dm at the demo's counts.
 
     python -m bench.demo_seeds --work bench-out/demo-seeds --rooms 0 1 --seeds 0 1 [--set lr=1e-3] [--tag lr1e3]
 
@@ -10,7 +10,8 @@ draws. ``--set KEY=VALUE`` overrides a field of both regressors' preset (a varia
 ``--dfnet-epochs`` changes DFNet's count only. ``--from-baseline`` is the warm-start control: each regressor
 starts from the finished baseline run of its draw (``--weights BASELINE/model.pt``) and trains DFNet's
 epoch count, so DFNet (pose-only phase, then its own losses) is compared with the baseline trained on for the
-same epochs (variant 'from-baseline'). Everything runs with one torch thread; a finished run is
+same epochs (variant 'from-baseline'). ``--kinds dfnet_dm`` adds the second link: the demo's fine-tuning of
+each draw's DFNet on its room's unlabeled walk. Everything runs with one torch thread; a finished run is
 only evaluated again, so the script resumes and several invocations (other seeds, other variants) can run
 side by side on one WORK folder before a last one writes the section from all of them.
 """
@@ -28,7 +29,8 @@ import torch
 from bench._report import add_section_args, command_line, heading, machine, table, write_section
 from dfnet.pipeline.demo import DEMO_PRESETS, demo_scene, demo_trainings
 
-KINDS = ("baseline", "dfnet")
+KINDS = ("baseline", "dfnet", "dfnet_dm")
+"""'dfnet_dm': the demo's fine-tuning (``DemoConfig.finetune_epochs`` on the unlabeled walk) of the draw's DFNet."""
 FROM_BASELINE = "from-baseline"
 """Variant of ``--from-baseline``: both regressors start from the draw's baseline run."""
 
@@ -71,14 +73,33 @@ def regressor(
     demo = dataclasses.replace(DEMO_PRESETS["full"], dfnet_epochs=epochs["dfnet"], baseline_epochs=epochs["baseline"])
     t = demo_trainings(demo, seed=seed, **overrides)
     cfg = t.baseline if kind == "baseline" else t.dfnet
-    done = out / "bench-run.json"
-    if not done.is_file():
+    if not (out / "bench-run.json").is_file():
         t0 = time.process_time()
         train_dfnet(scene, nerf, out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False)
-        cpu = time.process_time() - t0
-        who = {"room": out.parent.name.removeprefix("room-"), "kind": kind, "seed": seed, "variant": tag or "demo"}
-        done.write_text(json.dumps({**who, "train_cpu_s": round(cpu, 1)}))
+        _record(out, kind, seed, tag, time.process_time() - t0)
     evaluate_run(out, "test")
+
+
+def finetuned(scene: Path, nerf: Path, dfnet_run: Path, out: Path, seed: int, tag: str) -> None:
+    """The demo's DFNet_dm of ``dfnet_run`` (fine-tuned on the room's unlabeled walk) unless finished, then
+    evaluated."""
+    from dfnet.evaluation.run_eval import evaluate_run
+    from dfnet.training.finetune import finetune
+
+    if not (out / "bench-run.json").is_file():
+        t0 = time.process_time()
+        cfg = demo_trainings(DEMO_PRESETS["full"]).finetune
+        finetune(
+            dfnet_run, nerf, f"{scene}:unlabeled", out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False
+        )
+        _record(out, "dfnet_dm", seed, tag, time.process_time() - t0)
+    evaluate_run(out, "test")
+
+
+def _record(out: Path, kind: str, seed: int, tag: str, cpu_s: float) -> None:
+    """``bench-run.json``: what the finished run in ``out`` is and its training CPU seconds."""
+    who = {"room": out.parent.name.removeprefix("room-"), "kind": kind, "seed": seed, "variant": tag or "demo"}
+    (out / "bench-run.json").write_text(json.dumps({**who, "train_cpu_s": round(cpu_s, 1)}))
 
 
 def collect(work: Path) -> dict[str, dict]:
@@ -128,27 +149,37 @@ def markdown(res: dict, a: argparse.Namespace, cmd: str) -> str:
             f"- {group[0]}, variant '{group[1]}', {group[2]} epochs, {len(got)} run{'s' * (len(got) > 1)}: mean of "
             f"the medians {t:.3f} m / {rot:.2f}°"
         )
-    lines += _wins(res["runs"].values(), {"baseline": demo.baseline_epochs, "dfnet": demo.dfnet_epochs})
+    counts = {"baseline": demo.baseline_epochs, "dfnet": demo.dfnet_epochs, "dfnet_dm": demo.finetune_epochs}
+    lines += _wins(res["runs"].values(), counts)
     return "\n".join(lines) + "\n"
 
 
 def _wins(runs, demo_epochs: dict[str, int]) -> list[str]:
-    """Per variant, in how many draws (room, seed) DFNet is below the baseline (variant 'demo': at the demo's
-    counts; 'from-baseline': both at DFNet's count from the same baseline run)."""
+    """Per variant, in how many draws (room, seed) DFNet is below the baseline and DFNet_dm below DFNet (at the
+    demo's counts; variant 'from-baseline': both regressors at DFNet's count from the same baseline run)."""
+    by_draw: dict[tuple, dict] = {}
+    for r in runs:
+        counts = demo_epochs if r["variant"] != FROM_BASELINE else {**demo_epochs, "baseline": demo_epochs["dfnet"]}
+        if r["epochs"] == counts[r["kind"]]:
+            by_draw.setdefault((r["variant"], r["room"], r["seed"]), {})[r["kind"]] = r
     lines = []
-    for variant, what in (("demo", "the demo's counts"), (FROM_BASELINE, "both from the draw's baseline run")):
-        by_draw: dict[tuple, dict] = {}
-        for r in runs:
-            epochs = demo_epochs[r["kind"]] if variant == "demo" else demo_epochs["dfnet"]
-            if r["variant"] == variant and r["epochs"] == epochs:
-                by_draw.setdefault((r["room"], r["seed"]), {})[r["kind"]] = r
-        pairs = [d for d in by_draw.values() if len(d) == 2]
-        if pairs:
-            wins = [sum(d["dfnet"][k] < d["baseline"][k] for d in pairs) for k in ("median_t_m", "median_r_deg")]
-            lines.append(
-                f"- {what}, DFNet below the baseline in {wins[0]} of {len(pairs)} draws (room, seed) in "
-                f"median translation and in {wins[1]} in median rotation"
-            )
+    for variant in sorted({v for v, _, _ in by_draw}):
+        what = (
+            "both from the draw's baseline run"
+            if variant == FROM_BASELINE
+            else f"variant '{variant}' at the demo's counts"
+        )
+        for lower, upper, link in (
+            ("dfnet", "baseline", "DFNet below the baseline"),
+            ("dfnet_dm", "dfnet", "DFNet_dm below DFNet"),
+        ):
+            pairs = [d for (v, _, _), d in by_draw.items() if v == variant and lower in d and upper in d]
+            if pairs:
+                wins = [sum(d[lower][k] < d[upper][k] for d in pairs) for k in ("median_t_m", "median_r_deg")]
+                lines.append(
+                    f"- {what}, {link} in {wins[0]} of {len(pairs)} draws (room, seed) in median translation and in "
+                    f"{wins[1]} in median rotation"
+                )
     return lines
 
 
@@ -157,8 +188,12 @@ def draw_run(a: argparse.Namespace, scene: Path, nerf: Path, r: int, s: int, kin
     With ``--from-baseline`` the draw's baseline run (trained first if missing) is its starting point."""
     demo = DEMO_PRESETS["full"]
     tag = FROM_BASELINE if a.from_baseline else a.tag
-    longer = kind == "dfnet" and a.dfnet_epochs != demo.dfnet_epochs
+    longer = kind != "baseline" and a.dfnet_epochs != demo.dfnet_epochs
     name = f"{kind}-s{s}" + (f"-{tag}" if tag else "") + (f"-{a.dfnet_epochs}ep" if longer else "")
+    if kind == "dfnet_dm":  # from the draw's DFNet of the same variant
+        dfnet = a.work / f"room-{r}" / draw_run(a, scene, nerf, r, s, "dfnet", overrides)
+        finetuned(scene, nerf, dfnet, a.work / f"room-{r}" / name, s, tag)
+        return name
     epochs = {"baseline": demo.baseline_epochs, "dfnet": a.dfnet_epochs}
     if a.from_baseline:
         start = a.work / f"room-{r}" / f"baseline-s{s}"

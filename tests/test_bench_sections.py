@@ -58,6 +58,7 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
     run("baseline-s0", "baseline", 0, 27, 0.2)
     run("dfnet-s0", "dfnet", 0, 18, 0.1)
     run("dfnet-s1", "dfnet", 1, 18, 0.3)
+    run("dfnet_dm-s0", "dfnet_dm", 0, 2, 0.09)
     run("dfnet-s0-30ep", "dfnet", 0, 30, 0.5)
     run("baseline-s0-from-baseline", "baseline", 0, 18, 0.15, demo_seeds.FROM_BASELINE)
     run("dfnet-s0-from-baseline", "dfnet", 0, 18, 0.16, demo_seeds.FROM_BASELINE)
@@ -70,12 +71,14 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
         "1 / dfnet / 0 / demo / 30",
         "1 / dfnet / 0 / from-baseline / 18",
         "1 / dfnet / 1 / demo / 18",
+        "1 / dfnet_dm / 0 / demo / 2",
     ]
     md = demo_seeds.markdown({"runs": runs}, argparse.Namespace(title="", note=""), "python -m bench.demo_seeds")
     assert "- dfnet, variant 'demo', 18 epochs, 2 runs: mean of the medians 0.200 m / 2.00°" in md
     assert "| 1 / dfnet / 1 / demo / 18 | 0.300 / 3.00 | 90 | - |" in md
     assert "the demo's counts, DFNet below the baseline in 1 of 1 draws (room, seed) in median translation" in md
     assert "baseline run, DFNet below the baseline in 0 of 1 draws (room, seed) in median translation" in md
+    assert "counts, DFNet_dm below DFNet in 1 of 1 draws (room, seed) in median translation and in 1 in" in md
 
 
 def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(tmp_path):
