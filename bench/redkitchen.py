@@ -159,17 +159,17 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             (src,),
         )
     )
-    for protocol in ("paper", "clean"):
+    for protocol, seed in [("paper", s) for s in dm_seeds(a)] + [("clean", a.seeds[0])]:
         unl = f"{data}:test" if protocol == "paper" else data
         for matching in ("feature", "photometric"):
-            name = f"dm-{protocol}-{matching}"
+            name = dm_name(a, protocol, matching, seed)
             out.append(
                 Stage(
                     name,
                     (
                         (
                             "finetune",
-                            f"{w}/{src}",
+                            f"{w}/dfnet-s{seed}",
                             "--nerf",
                             f"{w}/nerf-histogram",
                             "--unlabeled",
@@ -188,7 +188,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         ("eval", f"{w}/{name}", "--json", "--device", "cpu"),
                     ),
                     "eval-test.json",
-                    (src, "nerf-histogram"),
+                    (f"dfnet-s{seed}", "nerf-histogram"),
                 )
             )
     out.append(Stage(f"curves-{src}", (("@curves", f"{w}/{src}", "8", "3"),), "curves.json", (src, "nerf-histogram")))
@@ -202,6 +202,16 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             )
         )
     return out + _clean_stages(a)
+
+
+def dm_seeds(a: argparse.Namespace) -> list[int]:
+    """The DFNet seeds that paper-protocol DFNet_dm runs start from (``--dm-seeds``; default the first seed)."""
+    return a.dm_seeds or a.seeds[:1]
+
+
+def dm_name(a: argparse.Namespace, protocol: str, matching: str, seed: int) -> str:
+    """Run name of DFNet_dm from ``dfnet-s{seed}``: 'dm-PROTOCOL-MATCHING', suffixed '-sN' after the first seed."""
+    return f"dm-{protocol}-{matching}" + ("" if seed == a.seeds[0] else f"-s{seed}")
 
 
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt", "unlabeled": "UnlabeledSplit.txt"}
@@ -387,6 +397,7 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
         "retrieval-dfnet",
         *(f"{k}-s{s}" for k in ("baseline", "dfnet") for s in a.seeds),
         *(f"dm-{p}-{m}" for p in ("paper", "clean") for m in ("feature", "photometric")),
+        *(dm_name(a, "paper", m, s) for s in dm_seeds(a)[1:] for m in ("feature", "photometric")),
     ]:
         if (e := _load(work, name)) is not None:
             res["poses"][name] = e
@@ -554,7 +565,12 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         else ""
     )
     schedule = f" with `--lr-schedule {a.lr_schedule}`" if a.lr_schedule else ""
-    dm = f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`" if "dm-paper-feature" in cpu else ""
+    more = ", the `-sN` rows from `dfnet-sN`" if len(dm_seeds(a)) > 1 else ""
+    dm = (
+        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}"
+        if "dm-paper-feature" in cpu
+        else ""
+    )
     lines += [
         "",
         f"Poses on the 200 test frames (DFNet and baseline: `--preset cpu`{schedule}, {a.budget} CPU-min each"
@@ -725,6 +741,8 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
                     f"- DFNet_dm {protocol} ({m}) <= {bound}x DFNet: {ft:.2f}x / {fr:.2f}x, "
                     f"{_check(ft <= bound and fr <= bound)}."
                 )
+        if protocol == "paper":
+            out += _over_seeds(poses, a)
         f, ph = poses.get(f"dm-{protocol}-feature"), poses.get(f"dm-{protocol}-photometric")
         if f is not None and ph is not None:
             g = res.get("feature_vs_photometric", {}).get(protocol)
@@ -742,6 +760,31 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
                     f"({r['n_frames']} frames): {q:.2f}x, {_check(q <= 0.7)}."
                 )
     return out or ["- (no runs yet)"]
+
+
+def _over_seeds(poses: dict, a: argparse.Namespace) -> list[str]:
+    """Paper-protocol DFNet_dm against its DFNet, mean of the medians over ``--dm-seeds`` (when all ran)."""
+    seeds, out = dm_seeds(a), []
+    if len(seeds) < 2 or any(f"dfnet-s{s}" not in poses for s in seeds):
+        return out
+    dfn = [poses[f"dfnet-s{s}"] for s in seeds]
+    means = {}
+    for m in ("feature", "photometric"):
+        runs = [poses.get(dm_name(a, "paper", m, s)) for s in seeds]
+        if all(runs):
+            means[m] = _mean(runs, "median_t_m")
+            ft, fr = (_mean(runs, k) / _mean(dfn, k) for k in ("median_t_m", "median_r_deg"))
+            out.append(
+                f"- DFNet_dm paper ({m}) <= 0.6x DFNet, mean of the medians over seeds {seeds}: {ft:.2f}x / "
+                f"{fr:.2f}x, {_check(ft <= 0.6 and fr <= 0.6)}."
+            )
+    if len(means) == 2:
+        f, ph = means["feature"], means["photometric"]
+        out.append(
+            f"- feature DFNet_dm (paper) at least as good as photometric, mean of the median translations over seeds "
+            f"{seeds}: {f:.3f} against {ph:.3f} m, {_check(f <= ph)}."
+        )
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -784,6 +827,13 @@ def main(argv: list[str] | None = None) -> None:
         help="learning-rate schedule of the baseline and DFNet (default: the cpu preset's)",
     )
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument(
+        "--dm-seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="DFNet seeds that paper-protocol DFNet_dm starts from (default: the first of --seeds)",
+    )
     ap.add_argument("--finetune-minutes", type=float, default=5.0, help="CPU-minutes of each DFNet_dm run")
     ap.add_argument("--refine-frames", type=int, default=20)
     ap.add_argument("--refine-steps", type=int, default=50)

@@ -41,9 +41,12 @@ from dfnet.evaluation.oracle import nearest_camera
 REAL = ROOT.parent / "shared" / "data" / "7scenes-redkitchen-1000"
 GRAD_TEXTURE = 0.05
 """Gradient magnitude (luma per pixel) above which a pixel counts as textured."""
-MODEL_SECTIONS = {"synthetic room": ("demo",), "redkitchen": ("redkitchen-30min", "redkitchen", "real-scenes")}
+MODEL_SECTIONS = {
+    "synthetic room": ("demo",),
+    "redkitchen": ("redkitchen-cosine", "redkitchen-camera", "redkitchen-30min", "redkitchen", "real-scenes"),
+}
 """Per scene, the sections whose results files may hold the baseline's and DFNet's errors (first found: the
-30-CPU-minute one, whose budget lets DFNet converge, before the 4-minute one)."""
+current recipe, then the earlier 30-CPU-minute ones, whose budget lets DFNet converge, before the 4-minute one)."""
 
 
 def quartiles(x) -> list[float]:

@@ -86,7 +86,7 @@ def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(
         a = argparse.Namespace(
             work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
             pose_warmup=warmup, seeds=[0], finetune_minutes=1.0, refine_frames=2, refine_steps=2,
-            intrinsics=intrinsics, lr_schedule=lr_schedule,
+            intrinsics=intrinsics, lr_schedule=lr_schedule, dm_seeds=None,
         )  # fmt: skip
         return next(st for st in redkitchen.stages(a) if st.name == name)
 
@@ -123,6 +123,7 @@ def test_redkitchen_label_bounds_train_on_a_view_with_sequence3_as_training_spli
     a = argparse.Namespace(
         work=tmp_path, data=data, dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0, pose_warmup=0.0,
         seeds=[0], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None, lr_schedule=None,
+        dm_seeds=None,
     )  # fmt: skip
     by_name = {st.name: st for st in redkitchen.stages(a)}
     view_cmd, train, *evals = by_name["labels-seq3"].commands
@@ -143,3 +144,31 @@ def test_paired_median_gap_interval_excludes_zero_only_for_a_consistent_gap():
     assert abs(lower["gap_m"] + 0.005) < 1e-9 and lower["ci95_m"][1] < 0 and lower["a_better"] == 1.0
     shuffled = redkitchen.paired_median_gap(base[::-1], base)  # the same errors on other frames: no gap
     assert shuffled["gap_m"] == 0.0 and shuffled["ci95_m"][0] < 0 < shuffled["ci95_m"][1]
+
+
+def test_redkitchen_paper_dfnet_dm_from_every_dm_seed_and_its_mean_ratio(tmp_path):
+    a = argparse.Namespace(
+        work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
+        pose_warmup=0.0, seeds=[0, 1, 2], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None,
+        lr_schedule=None, dm_seeds=[0, 1, 2],
+    )  # fmt: skip
+    by_name = {st.name: st for st in redkitchen.stages(a)}
+    assert "dm-clean-feature-s1" not in by_name and by_name["dm-clean-feature"].commands[0][1] == f"{tmp_path}/dfnet-s0"
+    for seed, name in ((0, "dm-paper-photometric"), (2, "dm-paper-photometric-s2")):
+        finetune = by_name[name].commands[0]
+        assert (
+            finetune[1] == f"{tmp_path}/dfnet-s{seed}" and finetune[finetune.index("--out") + 1] == f"{tmp_path}/{name}"
+        )
+    poses = {f"dfnet-s{s}": {"median_t_m": 0.1, "median_r_deg": 2.0} for s in (0, 1, 2)}
+    for s, suffix in ((0, ""), (1, "-s1"), (2, "-s2")):
+        poses[f"dm-paper-feature{suffix}"] = {"median_t_m": 0.05 + 0.01 * s, "median_r_deg": 1.0}
+        poses[f"dm-paper-photometric{suffix}"] = {"median_t_m": 0.07, "median_r_deg": 1.5}
+    lines = redkitchen._over_seeds(poses, a)
+    assert (
+        lines[0]
+        == "- DFNet_dm paper (feature) <= 0.6x DFNet, mean of the medians over seeds [0, 1, 2]: 0.60x / 0.50x, met."
+    )
+    assert lines[1].startswith("- DFNet_dm paper (photometric)") and "0.70x / 0.75x, **missed**" in lines[1]
+    assert lines[2].endswith("over seeds [0, 1, 2]: 0.060 against 0.070 m, met.")
+    del poses["dm-paper-feature-s2"]  # a seed not run yet: no mean for feature, none for the comparison
+    assert [line[:30] for line in redkitchen._over_seeds(poses, a)] == ["- DFNet_dm paper (photometric)"]
