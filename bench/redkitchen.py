@@ -397,7 +397,7 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
         "retrieval-dfnet",
         *(f"{k}-s{s}" for k in ("baseline", "dfnet") for s in a.seeds),
         *(f"dm-{p}-{m}" for p in ("paper", "clean") for m in ("feature", "photometric")),
-        *(dm_name(a, "paper", m, s) for s in dm_seeds(a)[1:] for m in ("feature", "photometric")),
+        *(dm_name(a, "paper", m, s) for s in dm_seeds(a) if s != a.seeds[0] for m in ("feature", "photometric")),
     ]:
         if (e := _load(work, name)) is not None:
             res["poses"][name] = e
