@@ -3,7 +3,8 @@
 Rows: NeRF-H test PSNR / SSIM for histogram, frame and no appearance conditioning; the nearest-camera
 oracle, the retrieval baseline, the PoseNet-style baseline and DFNet at an equal CPU budget; DFNet_dm under
 the paper protocol (every 5th test frame unlabeled, all test frames evaluated) and the clean protocol
-(sequence3), feature and photometric; test-time refinement (feature and photometric) with ms per image.
+(sequence3), feature and photometric (the paper protocol also from every DFNet seed with ``--dm-seeds``);
+test-time refinement (feature and photometric) with ms per image.
 
 Every stage is a ``dfnet`` command run as a child process with one torch thread (``OMP_NUM_THREADS=1``);
 its CPU time (the child's user + system time) is recorded in ``WORK/<stage>/bench-stage.json``. A stage
