@@ -114,6 +114,10 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     assert main(["finetune", *common, "--lr", "1e-3"]) == 2  # changed options cannot resume
     with pytest.raises(ConfigError):  # clean never trains on the evaluated split
         finetune(dfnet_run, nerf_run, f"{data}:test", tmp_path / "x", cfg)
+    full = [*common[:5], "--out", str(tmp_path / "full"), "--preset", "quick", "--epochs", "1", "--render-scale"]
+    assert main(["finetune", *full, "1.0", "--no-progress"]) == 0  # renders at the input size, kept for refinement
+    assert json.loads((tmp_path / "full" / "config.json").read_text())["config"]["render_scale"] == 1.0
+    assert main(["finetune", *full, "2", "--no-progress"]) == 2 and "render_scale" in capsys.readouterr().err
 
     # evaluable like a DFNet run, with and without test-time refinement
     from dfnet.evaluation.run_eval import evaluate_run

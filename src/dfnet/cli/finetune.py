@@ -34,6 +34,9 @@ class FinetuneOptions:
     )
     cosine: str | None = arg(None, help="cosine form of L_dm", choices=Choices(f"{_CFG}.cosine"))
     levels: tuple[int, ...] | None = arg(None, help="feature levels matched (0 finest, 1 middle, 2 coarse)")
+    render_scale: float | None = arg(
+        None, help="render size as a fraction of the input size per side (default: the DFNet run's own)"
+    )
     protocol: str | None = arg(
         None, help="where unlabeled images come from (default clean)", choices=Choices(f"{_CFG}.protocol")
     )
@@ -65,7 +68,7 @@ def run_finetune(o: FinetuneOptions) -> int:
     from dfnet.training.unlabeled import parse_data_split
 
     name = chosen_preset(PRESETS, o.preset, parse_data_split(o.unlabeled)[0], o.device)
-    keys = ("matching", "cosine", "levels", "protocol", "split_rule", "lr", "seed", "budget_clock")
+    keys = ("matching", "cosine", "levels", "render_scale", "protocol", "split_rule", "lr", "seed", "budget_clock")
     cfg = with_budget(preset(PRESETS, name, **{k: getattr(o, k) for k in keys}), o.minutes, o.epochs)
     out = finetune(
         o.dfnet_run,

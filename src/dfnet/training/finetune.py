@@ -401,6 +401,8 @@ def finetune(
     nerf_run, out, config = Path(nerf_run), Path(out), config or FinetuneConfig()
     if config.batch_size < 1 or config.holdout_every < 2:
         raise ConfigError("batch_size must be >= 1 and holdout_every >= 2")
+    if config.render_scale is not None and not 0 < config.render_scale <= 1:
+        raise ConfigError(f"render_scale is a fraction of the input size in (0, 1], got {config.render_scale}")
     budget = Budget(epochs=config.epochs, minutes=config.minutes, clock=config.budget_clock)
     ctx = init_distributed(str(device) if device is not None else None)
     src, config = _source_run(Path(dfnet_run), config)
