@@ -160,38 +160,36 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             (src,),
         )
     )
-    for protocol, seed in [("paper", s) for s in dm_seeds(a)] + [("clean", a.seeds[0])]:
+    for name, protocol, matching, seed in dm_runs(a):
         unl = f"{data}:test" if protocol == "paper" else data
-        for matching in ("feature", "photometric"):
-            name = dm_name(a, protocol, matching, seed)
-            out.append(
-                Stage(
-                    name,
+        out.append(
+            Stage(
+                name,
+                (
                     (
-                        (
-                            "finetune",
-                            f"{w}/dfnet-s{seed}",
-                            "--nerf",
-                            f"{w}/nerf-histogram",
-                            "--unlabeled",
-                            unl,
-                            "--out",
-                            f"{w}/{name}",
-                            "--preset",
-                            "cpu",
-                            "--protocol",
-                            protocol,
-                            "--matching",
-                            matching,
-                            *_budget(a.finetune_minutes),
-                            "--no-progress",
-                        ),
-                        ("eval", f"{w}/{name}", "--json", "--device", "cpu"),
+                        "finetune",
+                        f"{w}/dfnet-s{seed}",
+                        "--nerf",
+                        f"{w}/nerf-histogram",
+                        "--unlabeled",
+                        unl,
+                        "--out",
+                        f"{w}/{name}",
+                        "--preset",
+                        "cpu",
+                        "--protocol",
+                        protocol,
+                        "--matching",
+                        matching,
+                        *_budget(a.finetune_minutes),
+                        "--no-progress",
                     ),
-                    "eval-test.json",
-                    (f"dfnet-s{seed}", "nerf-histogram"),
-                )
+                    ("eval", f"{w}/{name}", "--json", "--device", "cpu"),
+                ),
+                "eval-test.json",
+                (f"dfnet-s{seed}", "nerf-histogram"),
             )
+        )
     out.append(Stage(f"curves-{src}", (("@curves", f"{w}/{src}", "8", "3"),), "curves.json", (src, "nerf-histogram")))
     for run in (src, "dm-paper-feature", "dm-paper-photometric", "dm-clean-feature", "dm-clean-photometric"):
         out.append(
@@ -213,6 +211,13 @@ def dm_seeds(a: argparse.Namespace) -> list[int]:
 def dm_name(a: argparse.Namespace, protocol: str, matching: str, seed: int) -> str:
     """Run name of DFNet_dm from ``dfnet-s{seed}``: 'dm-PROTOCOL-MATCHING', suffixed '-sN' after the first seed."""
     return f"dm-{protocol}-{matching}" + ("" if seed == a.seeds[0] else f"-s{seed}")
+
+
+def dm_runs(a: argparse.Namespace) -> list[tuple[str, str, str, int]]:
+    """Every DFNet_dm run as (name, protocol, matching, DFNet seed): the paper protocol from each of
+    :func:`dm_seeds`, the clean protocol from the first seed."""
+    starts = [("paper", s) for s in dm_seeds(a)] + [("clean", a.seeds[0])]
+    return [(dm_name(a, p, m, s), p, m, s) for p, s in starts for m in ("feature", "photometric")]
 
 
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt", "unlabeled": "UnlabeledSplit.txt"}
@@ -397,8 +402,7 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
         "retrieval",
         "retrieval-dfnet",
         *(f"{k}-s{s}" for k in ("baseline", "dfnet") for s in a.seeds),
-        *(f"dm-{p}-{m}" for p in ("paper", "clean") for m in ("feature", "photometric")),
-        *(dm_name(a, "paper", m, s) for s in dm_seeds(a) if s != a.seeds[0] for m in ("feature", "photometric")),
+        *(name for name, *_ in dm_runs(a)),
     ]:
         if (e := _load(work, name)) is not None:
             res["poses"][name] = e
@@ -844,6 +848,8 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     if not 0 <= a.pose_warmup < a.budget:
         ap.error(f"--pose-warmup must be at least 0 and below --budget ({a.budget}), got {a.pose_warmup}")
+    if a.dm_seeds and not set(a.dm_seeds) <= set(a.seeds):
+        ap.error(f"--dm-seeds {a.dm_seeds} must be among --seeds {a.seeds} (DFNet_dm starts from those DFNet runs)")
     a.work = a.work.resolve()
     todo = stages(a)
     wanted = None if a.stages is None else set(a.stages)
