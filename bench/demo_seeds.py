@@ -11,9 +11,10 @@ draws. ``--set KEY=VALUE`` overrides a field of both regressors' preset (a varia
 starts from the finished baseline run of its draw (``--weights BASELINE/model.pt``) and trains DFNet's
 epoch count, so DFNet (pose-only phase, then its own losses) is compared with the baseline trained on for the
 same epochs (variant 'from-baseline'). ``--kinds dfnet_dm`` adds the second link: the demo's fine-tuning of
-each draw's DFNet on its room's unlabeled walk. Everything runs with one torch thread; a finished run is
-only evaluated again, so the script resumes and several invocations (other seeds, other variants) can run
-side by side on one WORK folder before a last one writes the section from all of them.
+each draw's DFNet (every 5th test frame, unlabeled, under the demo's paper protocol). Everything runs with
+one torch thread; a finished run is only evaluated again, so the script resumes and several invocations
+(other seeds, other variants) can run side by side on one WORK folder before a last one writes the section
+from all of them.
 """
 
 from __future__ import annotations
@@ -27,10 +28,10 @@ from pathlib import Path
 import torch
 
 from bench._report import add_section_args, command_line, heading, machine, table, write_section
-from dfnet.pipeline.demo import DEMO_PRESETS, demo_scene, demo_trainings
+from dfnet.pipeline.demo import DEMO_PRESETS, demo_scene, demo_trainings, demo_unlabeled
 
 KINDS = ("baseline", "dfnet", "dfnet_dm")
-"""'dfnet_dm': the demo's fine-tuning (``DemoConfig.finetune_epochs`` on the unlabeled walk) of the draw's DFNet."""
+"""'dfnet_dm': the demo's fine-tuning (``DemoConfig.finetune_epochs``, ``finetune_protocol``) of the draw's DFNet."""
 FROM_BASELINE = "from-baseline"
 """Variant of ``--from-baseline``: both regressors start from the draw's baseline run."""
 
@@ -81,17 +82,17 @@ def regressor(
 
 
 def finetuned(scene: Path, nerf: Path, dfnet_run: Path, out: Path, seed: int, tag: str) -> None:
-    """The demo's DFNet_dm of ``dfnet_run`` (fine-tuned on the room's unlabeled walk) unless finished, then
-    evaluated."""
+    """The demo's DFNet_dm of ``dfnet_run`` (fine-tuned on the frames the demo fine-tunes on,
+    ``demo_unlabeled``) unless finished, then evaluated."""
     from dfnet.evaluation.run_eval import evaluate_run
     from dfnet.training.finetune import finetune
 
     if not (out / "bench-run.json").is_file():
         t0 = time.process_time()
-        cfg = demo_trainings(DEMO_PRESETS["full"]).finetune
-        finetune(
-            dfnet_run, nerf, f"{scene}:unlabeled", out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False
-        )
+        demo = DEMO_PRESETS["full"]
+        unlabeled = demo_unlabeled(scene, demo)
+        cfg = demo_trainings(demo).finetune
+        finetune(dfnet_run, nerf, unlabeled, out, cfg, resume=(out / "checkpoint.pt").is_file(), progress=False)
         _record(out, "dfnet_dm", seed, tag, time.process_time() - t0)
     evaluate_run(out, "test")
 

@@ -10,6 +10,7 @@ For each scene, measured on its own splits (test and unlabeled against train), i
 
 - camera coverage: each query camera's distance to the nearest training camera centre, and the angle
   between their orientations; the training cameras' own spacing (each to its nearest other one) and extent;
+  and how near the paper protocol's unlabeled frames (every 5th test frame) lie to the other test frames;
 - the nearest-training-camera oracle (:func:`dfnet.evaluation.oracle.nearest_camera`): the pose of that
   nearest camera taken as the prediction, the bound any retrieval of a training image can reach;
 - image statistics of every frame at one resolution (``--hw``, area-resized as the pipeline reads them),
@@ -37,6 +38,7 @@ from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
 from dfnet.evaluation.metrics import summarize_errors
 from dfnet.evaluation.oracle import nearest_camera
+from dfnet.training.unlabeled import default_skip, subsample_per_sequence
 
 REAL = ROOT.parent / "shared" / "data" / "7scenes-redkitchen-1000"
 GRAD_TEXTURE = 0.05
@@ -58,12 +60,19 @@ def coverage(scene, split: str) -> dict:
     train = scene.world_from_cam_raw[scene.split("train")]
     query = scene.world_from_cam_raw[scene.split(split)]
     o = nearest_camera(query, train)
-    return {
+    out = {
         "n": int(len(query)),
         "nearest_m": quartiles(o.t_err_m),
         "angle_deg": quartiles(o.r_err_deg),
         "oracle": summarize_errors(o.t_err_m, o.r_err_deg, outdoor=scene.outdoor),
     }
+    if split == "test":  # how near the paper protocol's unlabeled frames lie to the other test frames
+        idx = np.asarray(scene.split(split))
+        picked = subsample_per_sequence(scene, idx, default_skip(scene))
+        c = scene.world_from_cam_raw[:, :3, 3]
+        gap = np.linalg.norm(c[np.setdiff1d(idx, picked)][:, None] - c[picked][None], axis=-1).min(1)
+        out["to_paper_unlabeled_m"] = quartiles(gap)
+    return out
 
 
 def train_layout(scene) -> dict:
@@ -162,6 +171,13 @@ def markdown(res: dict, command: str, title: str = "", note: str = "") -> str:
                 (f"{split} -> nearest training camera (m)", [_q(v["nearest_m"], ".3f") for v in c]),
                 (f"{split}: angle to that camera (°)", [_q(v["angle_deg"], ".1f") for v in c]),
             ]
+            if split == "test" and all("to_paper_unlabeled_m" in v for v in c):
+                rows.append(
+                    (
+                        "other test cameras -> nearest paper-protocol unlabeled one (every 5th test frame) (m)",
+                        [_q(v["to_paper_unlabeled_m"], ".3f") for v in c],
+                    )
+                )
     c = [x["coverage"]["test"]["oracle"] for x in s]
     rows += [
         ("oracle on test: median m / °", [f"{v['median_t_m']:.3f} / {v['median_r_deg']:.2f}" for v in c]),

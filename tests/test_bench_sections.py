@@ -6,6 +6,8 @@ import json
 from bench import _report, demo_seeds, dm, redkitchen
 from bench.research import dm_ceiling
 
+from dfnet.pipeline.demo import DEMO_PRESETS
+
 
 def test_write_markdown_replaces_appends_above_notes_and_drops(tmp_path):
     docs = tmp_path / "benchmarks.md"
@@ -58,7 +60,8 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
     run("baseline-s0", "baseline", 0, 27, 0.2)
     run("dfnet-s0", "dfnet", 0, 18, 0.1)
     run("dfnet-s1", "dfnet", 1, 18, 0.3)
-    run("dfnet_dm-s0", "dfnet_dm", 0, 2, 0.09)
+    dm_epochs = DEMO_PRESETS["full"].finetune_epochs  # the demo's count, which the link counts compare at
+    run("dfnet_dm-s0", "dfnet_dm", 0, dm_epochs, 0.09)
     run("dfnet-s0-30ep", "dfnet", 0, 30, 0.5)
     run("baseline-s0-from-baseline", "baseline", 0, 18, 0.15, demo_seeds.FROM_BASELINE)
     run("dfnet-s0-from-baseline", "dfnet", 0, 18, 0.16, demo_seeds.FROM_BASELINE)
@@ -71,7 +74,7 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
         "1 / dfnet / 0 / demo / 30",
         "1 / dfnet / 0 / from-baseline / 18",
         "1 / dfnet / 1 / demo / 18",
-        "1 / dfnet_dm / 0 / demo / 2",
+        f"1 / dfnet_dm / 0 / demo / {dm_epochs}",
     ]
     md = demo_seeds.markdown({"runs": runs}, argparse.Namespace(title="", note=""), "python -m bench.demo_seeds")
     assert "- dfnet, variant 'demo', 18 epochs, 2 runs: mean of the medians 0.200 m / 2.00°" in md

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -213,6 +214,17 @@ def test_test_views_revisit_the_route_without_repeating_it(seed: int):
         assert np.median(ang.min(1)) >= 1.0
 
 
+def test_the_test_sequence_is_shot_in_chunks_of_video_spaced_frames():
+    poses = sequence_poses(80, 2, TEST_VISIT, 0)
+    step = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    jumps = np.flatnonzero(step > 0.1) + 1  # where a chunk starts
+    assert TEST_VISIT.chunks == 4 and jumps.tolist() == [20, 40, 60]
+    within = np.delete(step, jumps - 1)
+    assert 0.005 < np.median(within) < 0.03 and within.max() < 0.05  # a video's spacing, as 7-Scenes' test chunks
+    assert np.array_equal(TEST_VISIT.times(80)[:20], TEST_VISIT.frame_step * np.arange(20))
+    assert np.array_equal(Revisit(0, 0, 0, 0).times(8), np.arange(8) / 8)  # one walk over the route
+
+
 @pytest.mark.parametrize("seed", [0, 1])
 def test_unlabeled_walk_along_the_test_walk(seed: int):
     from dfnet.data.synthetic.writer import UNLABELED_WALKS
@@ -232,7 +244,8 @@ def test_unlabeled_walk_along_the_test_walk(seed: int):
         return np.random.default_rng([seed, number, 1])
 
     on_path = follow_path(100, TRAIN_PATH, rng(1), TEST_VISIT, rng(2), Revisit(0, 0, 0, 0, start=0.5), rng(3))
-    dense = revisit_path(20000, TRAIN_PATH, rng(1), TEST_VISIT, rng(2))
+    whole_walk = dataclasses.replace(TEST_VISIT, chunks=1, frame_step=None)  # the walk the test chunks are cut from
+    dense = revisit_path(20000, TRAIN_PATH, rng(1), whole_walk, rng(2))
     gap = np.linalg.norm(on_path[:, None, :3, 3] - dense[None, :, :3, 3], axis=-1)
     j = gap.argmin(1)
     assert gap.min(1).max() < 2e-3

@@ -50,6 +50,9 @@ def test_quick_demo_runs_every_stage_and_resumes(quick_demo, capsys):
     ]
     evals = state["eval"]["result"]
     assert list(evals) == ["baseline", "retrieval", "dfnet", "dfnet+refine2", "dfnet_dm", "dfnet_dm+refine2"]
+    dm = json.loads((out / "dfnet_dm" / "metrics.json").read_text())["unlabeled"]
+    # the paper's protocol: every 5th of the 16 test frames, all trained on
+    assert dm["protocol"] == "paper" and dm["split"] == "test" and dm["n_train"] == 4 and dm["holdout_trained"]
     for m in evals.values():
         assert m["n"] == 16 and m["median_t_m"] >= 0 and 0 <= m["median_r_deg"] <= 180
     for name in ("report.md", "report.html"):

@@ -155,6 +155,19 @@ def test_paper_protocol_subsamples_the_test_split(runs, tmp_path):
     # test frames 0, 2, 4 (every 2nd); positions 0 and 2 held out
     assert u["protocol"] == "paper" and u["split"] == "test" and u["n_train"] == 1 and u["n_holdout"] == 2
     assert json.loads((out / "metrics.json").read_text())["protocol"] == "paper"
+    # nothing held out: all three trained, and selection scores (some of) them
+    out = finetune(
+        dfnet_run,
+        nerf_run,
+        data,
+        tmp_path / "dm-paper-all",
+        FinetuneConfig(protocol="paper", paper_skip=2, epochs=1, holdout_every=0, max_holdout=2),
+    )
+    u = load_run(out).unlabeled
+    assert u["n_train"] == 3 and u["n_holdout"] == 2 and u["holdout_trained"]
+    assert json.loads((out / "metrics.json").read_text())["steps"] == 3
+    with pytest.raises(ConfigError, match="holdout_every"):
+        finetune(dfnet_run, nerf_run, data, tmp_path / "dm-one", FinetuneConfig(protocol="paper", holdout_every=1))
 
 
 def test_process_clock_budget_ignores_time_spent_waiting(runs, tmp_path, monkeypatch):

@@ -73,5 +73,6 @@ def test_one_step_changes_only_the_regressor_and_keeps_bn_frozen(matching):
 def test_unlabeled_helpers():
     assert holdout_positions(10, 4, 12).tolist() == [0, 4, 8]
     assert holdout_positions(100, 2, 3).tolist() == [0, 48, 98]
+    assert holdout_positions(5, 0, 3).tolist() == [0, 2, 4]  # nothing held out: trained frames to score
     assert parse_data_split("/no/such/dir:unlabeled") == (parse_data_split("/no/such/dir")[0], "unlabeled")
     assert parse_data_split("/no/such/dir")[1] is None

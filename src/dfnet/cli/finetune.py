@@ -46,6 +46,11 @@ class FinetuneOptions:
         choices=Choices(f"{_CFG}.split_rule"),
     )
     lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
+    holdout_every: int | None = arg(
+        None,
+        help="hold out every k-th unlabeled frame for checkpoint selection (0: none; selection then scores "
+        "trained frames)",
+    )
     seed: int | None = arg(None, help="seed of the frame order (preset's: 0)")
     minutes: float | None = arg(None, help="training-time budget, minutes (counted across resumes)")
     epochs: int | None = arg(None, help="epoch budget (passes over the unlabeled frames)")
@@ -68,7 +73,18 @@ def run_finetune(o: FinetuneOptions) -> int:
     from dfnet.training.unlabeled import parse_data_split
 
     name = chosen_preset(PRESETS, o.preset, parse_data_split(o.unlabeled)[0], o.device)
-    keys = ("matching", "cosine", "levels", "render_scale", "protocol", "split_rule", "lr", "seed", "budget_clock")
+    keys = (
+        "matching",
+        "cosine",
+        "levels",
+        "render_scale",
+        "protocol",
+        "split_rule",
+        "lr",
+        "holdout_every",
+        "seed",
+        "budget_clock",
+    )
     cfg = with_budget(preset(PRESETS, name, **{k: getattr(o, k) for k in keys}), o.minutes, o.epochs)
     out = finetune(
         o.dfnet_run,
@@ -83,7 +99,8 @@ def run_finetune(o: FinetuneOptions) -> int:
     )
     metrics = json.loads((out / "metrics.json").read_text())
     print(
-        f"{out}: {metrics['steps']} steps, protocol {metrics['protocol']}, held-out matching loss "
+        f"{out}: {metrics['steps']} steps, protocol {metrics['protocol']}, matching loss of the "
+        f"{'trained' if metrics['unlabeled']['holdout_trained'] else 'held-out'} frames selection scores "
         f"{metrics['initial_holdout_loss']:.4f} -> {metrics['best_holdout_loss']:.4f} (step {metrics['best_step']})"
     )
     return 0

@@ -16,7 +16,8 @@ Protocols (recorded in config.json and every output):
 
 Checkpoint selection never looks at labels: every ``holdout_every``-th unlabeled frame is held out and
 ``model.pt`` is the model with the lowest mean matching loss on those frames (the DFNet run's own model
-counts as step 0, so selection can only keep or improve the unsupervised criterion).
+counts as step 0, so selection can only keep or improve the unsupervised criterion). With ``holdout_every``
+0 nothing is held out and selection scores some of the frames it trains on.
 """
 
 from __future__ import annotations
@@ -399,8 +400,8 @@ def finetune(
     already holds a run is refused unless ``resume`` (continue it exactly) or ``force`` (start afresh).
     """
     nerf_run, out, config = Path(nerf_run), Path(out), config or FinetuneConfig()
-    if config.batch_size < 1 or config.holdout_every < 2:
-        raise ConfigError("batch_size must be >= 1 and holdout_every >= 2")
+    if config.batch_size < 1 or (config.holdout_every != 0 and config.holdout_every < 2):
+        raise ConfigError("batch_size must be >= 1 and holdout_every 0 (nothing held out) or >= 2")
     if config.render_scale is not None and not 0 < config.render_scale <= 1:
         raise ConfigError(f"render_scale is a fraction of the input size in (0, 1], got {config.render_scale}")
     budget = Budget(epochs=config.epochs, minutes=config.minutes, clock=config.budget_clock)

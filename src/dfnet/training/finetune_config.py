@@ -51,9 +51,11 @@ class FinetuneConfig(Config):
     """Clock of ``minutes``: 'wall' (elapsed time) or 'process' (this process's CPU time: with one torch
     thread, a budget that other jobs on a shared machine do not eat into)."""
     holdout_every: int = 4
-    """Every k-th unlabeled frame is held out for checkpoint selection (never trained on)."""
+    """Every k-th unlabeled frame is held out for checkpoint selection (never trained on); 0: none is, and
+    selection scores the frames it trains on (under 'paper', where those are the frames beside every evaluated
+    one, and too few to spare)."""
     max_holdout: int = 12
-    """At most this many held-out frames (evenly spaced) are scored at each selection."""
+    """At most this many frames (evenly spaced) are scored at each selection."""
     select_every: int = 0
     """Score the held-out frames every this many steps (0: at the end of every epoch)."""
     patience: int | None = None

@@ -24,10 +24,11 @@ EVAL_SPLIT = "test"
 
 @dataclass(frozen=True)
 class UnlabeledSet:
-    """Unlabeled frames for fine-tuning and the held-out ones for selection."""
+    """Unlabeled frames for fine-tuning and the ones checkpoint selection scores."""
 
     train: Frames
     holdout: Frames
+    """The frames selection scores: held out from ``train``, or (``holdout_every`` 0) some of ``train`` itself."""
     data: str
     """Dataset folder."""
     split: str
@@ -35,6 +36,8 @@ class UnlabeledSet:
     protocol: str
     skip: int
     """Subsampling applied to the split (1 under 'clean')."""
+    holdout_trained: bool = False
+    """True when ``holdout`` is part of ``train`` (nothing held out)."""
 
     def describe(self) -> dict:
         return {
@@ -45,6 +48,7 @@ class UnlabeledSet:
             "n_train": len(self.train),
             "n_holdout": len(self.holdout),
             "holdout_names": list(self.holdout.names),
+            "holdout_trained": self.holdout_trained,
         }
 
 
@@ -74,8 +78,9 @@ def subsample_per_sequence(scene: Scene, indices: np.ndarray, skip: int) -> np.n
 
 
 def holdout_positions(n: int, every: int, cap: int) -> np.ndarray:
-    """Positions held out for selection: every ``every``-th of ``n``, at most ``cap`` (evenly spaced)."""
-    pos = np.arange(0, n, every)
+    """Positions held out for selection: every ``every``-th of ``n``, at most ``cap`` (evenly spaced); ``every``
+    0: all ``n`` (then nothing is held out and these are the trained frames that selection scores)."""
+    pos = np.arange(0, n, every or 1)
     if len(pos) > cap:
         pos = pos[np.linspace(0, len(pos) - 1, cap).round().astype(int)]
     return pos
@@ -126,14 +131,14 @@ def resolve_unlabeled(
     if split not in scene.splits:
         raise DataError(path, f"no split {split!r} for the unlabeled frames; this scene has {sorted(scene.splits)}")
     indices = subsample_per_sequence(scene, np.asarray(scene.split(split)), skip)
-    if len(indices) < 2:
+    if len(indices) < (2 if holdout_every else 1):
         raise DataError(
             path,
             f"split {split!r} has {len(indices)} frame(s) after subsampling by {skip}; "
             "need at least 2 (one to train on, one held out)",
         )
     hold = holdout_positions(len(indices), holdout_every, max_holdout)
-    train_idx = np.delete(indices, hold)
+    train_idx = np.delete(indices, hold) if holdout_every else indices
     return UnlabeledSet(
         train=split_frames(scene, train_idx, "dm-train", hw),
         holdout=split_frames(scene, indices[hold], "dm-holdout", hw),
@@ -141,4 +146,5 @@ def resolve_unlabeled(
         split=split,
         protocol=protocol,
         skip=skip,
+        holdout_trained=not holdout_every,
     )

@@ -101,6 +101,18 @@ class Revisit:
     """Amplitude of the pace wobble, as a fraction of the route."""
     start: float = 0.0
     """Where on the route (fraction) the walk starts."""
+    chunks: int = 1
+    """Stretches the sequence is shot in, evenly spaced along the route (7-Scenes' test split: four chunks of
+    50 frames of one recording); 1: one walk over the whole route."""
+    frame_step: float | None = None
+    """Route fraction between consecutive frames of a chunk (a video's spacing); None: the chunks share the
+    route evenly (``1 / n``)."""
+
+    def times(self, n: int) -> np.ndarray:
+        """Sequence times (cycles) of ``n`` frames: ``chunks`` runs of consecutive frames ``frame_step`` apart."""
+        step = 1.0 / n if self.frame_step is None else self.frame_step
+        parts = np.array_split(np.arange(n), self.chunks)
+        return np.concatenate([k / self.chunks + step * np.arange(len(p)) for k, p in enumerate(parts)])
 
 
 def _walk(visit: Revisit, rng: np.random.Generator):
@@ -129,7 +141,7 @@ def revisit_path(
     """``n`` poses (n, 4, 4) walking once more along the route that ``camera_path(., route, route_rng)``
     follows (same phases), per ``visit``; the offsets and pace are drawn from ``rng``."""
     position, offsets = _walk(visit, rng)
-    t = np.arange(n, dtype=np.float64) / n
+    t = visit.times(n)
     return _route_poses(position(t), route, _phases(route_rng), offsets(t))
 
 
@@ -149,7 +161,7 @@ def follow_path(
     lead_position, lead_offsets = _walk(leader, leader_rng)
     position, offsets = _walk(visit, rng)
     grid = np.linspace(-0.5, 1.5, 20001)  # the leader's route position is monotone in its time (pace < 1)
-    t = np.arange(n, dtype=np.float64) / n
+    t = visit.times(n)
     u = position(t)
     t_lead = np.interp(np.mod(u - leader.start, 1.0) + leader.start, lead_position(grid), grid)
     return _route_poses(u, route, _phases(route_rng), lead_offsets(t_lead) + offsets(t))
@@ -161,11 +173,14 @@ a +-35 deg yaw sweep. Like 7-Scenes redkitchen's training frames, its cameras lo
 of their mean optical axis is about 0.9); the earlier route turned seven times, looked every way (0.21) and
 left the PoseNet-style baseline at 4.5x the nearest-camera oracle's test error, against 1.6x on redkitchen
 (docs/benchmarks.md, section ``scene-stats``)."""
-TEST_VISIT = Revisit(offset_m=0.13, height_m=0.065, yaw_deg=6.0, pitch_deg=3.0)
-"""The test sequence: the training route walked again, up to ~0.18 m and ~8 deg off it. Chosen so that its
-cameras are as far from the nearest training camera, in position and in angle, as 7-Scenes redkitchen's test
-frames are from its training frames (docs/benchmarks.md, section ``scene-stats``); wider offsets reach other
-passes of the route, where the nearest training camera faces another way."""
+TEST_VISIT = Revisit(offset_m=0.13, height_m=0.065, yaw_deg=6.0, pitch_deg=3.0, chunks=4, frame_step=0.00114)
+"""The test sequence: the training route walked again, up to ~0.18 m and ~8 deg off it, shot as 7-Scenes shoots
+its test split: four chunks of consecutive frames, each a short video (about 1.7 cm between frames; redkitchen's
+are 0.7 cm apart at 30 fps), so that the paper's protocol (every 5th test frame unlabeled) trains near every
+test frame, as it does on the real scenes. The offsets were chosen so that its cameras are as far from the
+nearest training camera, in position and in angle, as 7-Scenes redkitchen's test frames are from its training
+frames (docs/benchmarks.md, section ``scene-stats``); wider offsets reach other passes of the route, where the
+nearest training camera faces another way."""
 UNLABELED_VISIT = Revisit(offset_m=0.13, height_m=0.065, yaw_deg=6.0, pitch_deg=3.0, start=0.5)
 """The unlabeled sequence for semi-supervised fine-tuning: a third walk, started half-way along the route."""
 UNLABELED_NEAR_TEST = Revisit(offset_m=0.05, height_m=0.03, yaw_deg=3.0, pitch_deg=2.0, start=0.5)
