@@ -15,6 +15,7 @@ import os
 
 from bench._report import add_section_args, heading, machine, write_section
 from dfnet.config import preset
+from dfnet.data.synthetic.trajectory import TEST_VISIT
 from dfnet.pipeline.demo import DEMO_PRESETS, DemoConfig, run_demo, summary_table
 
 TIMING_KEYS = ("ms_per_image",)
@@ -23,14 +24,18 @@ TIMING_KEYS = ("ms_per_image",)
 
 def settings(cfg: DemoConfig) -> str:
     """The demo's sizes and budgets in one sentence."""
+    unlabeled = (
+        "every 5th test frame (the paper's protocol)"
+        if cfg.finetune_protocol == "paper"
+        else f"the unlabeled walk '{cfg.unlabeled_walk}' (the clean protocol)"
+    )
     return (
         f"{cfg.n_train} training frames at {cfg.height}x{cfg.width}; NeRF-H {cfg.nerf_steps} steps (then the "
         f"frame-code NeRF-W, {cfg.nerfw_steps} steps) on one core beside the baseline (at most "
         f"{cfg.baseline_epochs} epochs, early stop on validation); DFNet {cfg.dfnet_epochs} epochs on both "
-        f"cores; DFNet_dm {cfg.finetune_epochs} epochs; refinement {cfg.refine_steps} steps of "
-        f"{cfg.refine_matching} matching; unlabeled walk "
-        f"'{cfg.unlabeled_walk}'. Test sequence of the synthetic room ({cfg.n_test} frames). Every budget is "
-        "a count of steps or epochs, never a time"
+        f"cores; DFNet_dm {cfg.finetune_epochs} epochs on {unlabeled}; refinement {cfg.refine_steps} steps of "
+        f"{cfg.refine_matching} matching. Test sequence of the synthetic room ({cfg.n_test} frames, "
+        f"{TEST_VISIT.chunks} chunks). Every budget is a count of steps or epochs, never a time"
     )
 
 

@@ -55,11 +55,11 @@ class DemoConfig(Config):
     n_test: int = 80
     """Test frames (the evaluated sequence)."""
     n_unlabeled: int = 100
-    """Unlabeled frames DFNet_dm fine-tunes on."""
+    """Frames of the scene's unlabeled sequence (what DFNet_dm fine-tunes on under the clean protocol)."""
     unlabeled_walk: Literal["route", "test"] = "route"
-    """Walk of the unlabeled sequence DFNet_dm fine-tunes on (``make_scene``'s ``unlabeled_walk``): 'test'
-    covers the test frames' area, 'route' is another revisit of the training route (docs/benchmarks.md,
-    sections dm-ceiling and demo-unl-test)."""
+    """Walk of the unlabeled sequence (``make_scene``'s ``unlabeled_walk``): 'test' covers the test frames'
+    area, 'route' is another revisit of the training route (docs/benchmarks.md, sections dm-ceiling and
+    demo-unl-test)."""
     nerf_steps: int = 1800
     """NeRF-H optimiser steps (on CPU on one core, beside the baseline)."""
     nerfw_steps: int = 150
@@ -269,16 +269,8 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         return {"path": str(dfn)}
 
     def dm_stage(resume: bool) -> dict:
-        finetune(
-            dfn,
-            nerf,
-            demo_unlabeled(scene, cfg),
-            dm,
-            t.finetune,
-            resume=_resumable(dm, resume),
-            device=device,
-            progress=progress,
-        )
+        unlabeled, again = demo_unlabeled(scene, cfg), _resumable(dm, resume)
+        finetune(dfn, nerf, unlabeled, dm, t.finetune, resume=again, device=device, progress=progress)
         return {"path": str(dm)}
 
     def evaluate(resume: bool) -> dict:
