@@ -162,6 +162,11 @@ def stages(a: argparse.Namespace) -> list[Stage]:
     )
     for name, protocol, matching, seed in dm_runs(a):
         unl = f"{data}:test" if protocol == "paper" else data
+        held = (
+            ("--holdout-every", str(a.paper_holdout_every))
+            if protocol == "paper" and a.paper_holdout_every is not None
+            else ()
+        )
         out.append(
             Stage(
                 name,
@@ -181,6 +186,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         protocol,
                         "--matching",
                         matching,
+                        *held,
                         *_budget(a.finetune_minutes),
                         "--no-progress",
                     ),
@@ -571,8 +577,14 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
     )
     schedule = f" with `--lr-schedule {a.lr_schedule}`" if a.lr_schedule else ""
     more = ", the `-sN` rows from `dfnet-sN`" if len(dm_seeds(a)) > 1 else ""
+    held = (
+        f"; the paper-protocol runs with `--holdout-every {a.paper_holdout_every}`"
+        + (" (every unlabeled frame trained on; selection scores trained ones)" if a.paper_holdout_every == 0 else "")
+        if a.paper_holdout_every is not None
+        else ""
+    )
     dm = (
-        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}"
+        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}"
         if "dm-paper-feature" in cpu
         else ""
     )
@@ -840,6 +852,12 @@ def main(argv: list[str] | None = None) -> None:
         help="DFNet seeds that paper-protocol DFNet_dm starts from (default: the first of --seeds)",
     )
     ap.add_argument("--finetune-minutes", type=float, default=5.0, help="CPU-minutes of each DFNet_dm run")
+    ap.add_argument(
+        "--paper-holdout-every",
+        type=int,
+        default=None,
+        help="hold-out of the paper-protocol DFNet_dm runs (dfnet finetune --holdout-every; default the cpu preset's)",
+    )
     ap.add_argument("--refine-frames", type=int, default=20)
     ap.add_argument("--refine-steps", type=int, default=50)
     ap.add_argument("--stages", nargs="*", default=None, help="stages to run (default all; 'none': only write)")

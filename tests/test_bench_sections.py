@@ -89,7 +89,7 @@ def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(
         a = argparse.Namespace(
             work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
             pose_warmup=warmup, seeds=[0], finetune_minutes=1.0, refine_frames=2, refine_steps=2,
-            intrinsics=intrinsics, lr_schedule=lr_schedule, dm_seeds=None,
+            intrinsics=intrinsics, lr_schedule=lr_schedule, dm_seeds=None, paper_holdout_every=None,
         )  # fmt: skip
         return next(st for st in redkitchen.stages(a) if st.name == name)
 
@@ -126,7 +126,7 @@ def test_redkitchen_label_bounds_train_on_a_view_with_sequence3_as_training_spli
     a = argparse.Namespace(
         work=tmp_path, data=data, dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0, pose_warmup=0.0,
         seeds=[0], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None, lr_schedule=None,
-        dm_seeds=None,
+        dm_seeds=None, paper_holdout_every=None,
     )  # fmt: skip
     by_name = {st.name: st for st in redkitchen.stages(a)}
     view_cmd, train, *evals = by_name["labels-seq3"].commands
@@ -153,7 +153,7 @@ def test_redkitchen_paper_dfnet_dm_from_every_dm_seed_and_its_mean_ratio(tmp_pat
     a = argparse.Namespace(
         work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
         pose_warmup=0.0, seeds=[0, 1, 2], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None,
-        lr_schedule=None, dm_seeds=[0, 1, 2],
+        lr_schedule=None, dm_seeds=[0, 1, 2], paper_holdout_every=0,
     )  # fmt: skip
     by_name = {st.name: st for st in redkitchen.stages(a)}
     assert "dm-clean-feature-s1" not in by_name and by_name["dm-clean-feature"].commands[0][1] == f"{tmp_path}/dfnet-s0"
@@ -162,6 +162,8 @@ def test_redkitchen_paper_dfnet_dm_from_every_dm_seed_and_its_mean_ratio(tmp_pat
         assert (
             finetune[1] == f"{tmp_path}/dfnet-s{seed}" and finetune[finetune.index("--out") + 1] == f"{tmp_path}/{name}"
         )
+        assert finetune[finetune.index("--holdout-every") + 1] == "0"  # --paper-holdout-every 0
+    assert "--holdout-every" not in by_name["dm-clean-feature"].commands[0]  # the clean protocol keeps its hold-out
     poses = {f"dfnet-s{s}": {"median_t_m": 0.1, "median_r_deg": 2.0} for s in (0, 1, 2)}
     for s, suffix in ((0, ""), (1, "-s1"), (2, "-s2")):
         poses[f"dm-paper-feature{suffix}"] = {"median_t_m": 0.05 + 0.01 * s, "median_r_deg": 1.0}

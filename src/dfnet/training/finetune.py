@@ -320,7 +320,8 @@ def _select(t: Finetuning, step: int) -> None:
             )
     else:
         st.stale += 1
-    log.info("step %d: held-out matching loss %.5f (best %.5f at step %d)", step, val, st.best, st.best_step)
+    which = "trained-frame" if t.unlabeled.holdout_trained else "held-out"
+    log.info("step %d: %s matching loss %.5f (best %.5f at step %d)", step, which, val, st.best, st.best_step)
 
 
 def _save_state(t: Finetuning) -> None:
