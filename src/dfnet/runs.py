@@ -53,6 +53,10 @@ def _path(value: Any) -> Path | None:
     return None if value is None else Path(value)
 
 
+PAPER_PROTOCOL_SUFFIX = " (paper protocol)"
+"""Appended to the method name of a fine-tuning that trained on test frames (every 5th, unlabeled)."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class Run:
     """What every run folder records. Each stage's class adds ``input_hw`` (the (H, W) of the images it
@@ -199,7 +203,8 @@ class FinetuneRun(Run):
         return str(self.config.get("split_rule") or self.source.split_rule)
 
     def _default_method(self) -> str:
-        return "Direct-PN+U-style (photometric)" if self.config.get("matching") == "photometric" else "DFNet_dm"
+        name = "Direct-PN+U-style (photometric)" if self.config.get("matching") == "photometric" else "DFNet_dm"
+        return name + (PAPER_PROTOCOL_SUFFIX if self.protocol == "paper" else "")
 
     def _stage_json(self) -> dict[str, Any]:
         return {

@@ -19,7 +19,7 @@ from tests.evaluation.test_plots import circle_poses
 NAMES = [f"seq-02/frame-{i:06d}.color.png" for i in range(20)]
 
 
-def _record(path, stage, options, label=None):
+def _record(path, stage, options, label=None, protocol="clean"):
     """The record of a run folder of ``stage`` trained with ``options`` (on a dataset that is not there)."""
     data = Path("/nonexistent")
     if stage == "nerf":
@@ -36,7 +36,7 @@ def _record(path, stage, options, label=None):
         nerf=data / "nerf",
         dfnet_run=path,
         source=dfnet,
-        protocol="clean",
+        protocol=protocol,
         input_hw=(6, 8),
         label=label,
     )
@@ -60,6 +60,7 @@ def fake_run(root, name, stage, noise, config=None, seed=0):
 def test_labels_from_config(tmp_path):
     assert run_label(_record(tmp_path, "dfnet", {"render_pairs": False, "rvs": False})) == "PoseNet-style baseline"
     assert run_label(_record(tmp_path, "finetune", {})) == "DFNet_dm"
+    assert run_label(_record(tmp_path, "finetune", {}, protocol="paper")) == "DFNet_dm (paper protocol)"
     assert run_label(_record(tmp_path, "dfnet", {}, label="mine")) == "mine"
 
 

@@ -59,6 +59,8 @@ def test_quick_demo_runs_every_stage_and_resumes(quick_demo, capsys):
         assert (out / "report" / name).stat().st_size > 1000
     report = (out / "report" / "report.md").read_text()
     assert "| nearest-training-camera oracle |" in report and "| retrieval" in report
+    rows = [line.split(" |")[0] for line in report.splitlines() if line.startswith("| DFNet")]
+    assert rows[:3] == ["| DFNet", "| DFNet + 2-step photometric refinement", "| DFNet_dm (paper protocol)"]
     assert all(v["cpu_seconds"] >= 0 for v in state.values())
     assert "baseline" in printed and "report:" in printed
     # a second run finds every stage done and only prints the summary again

@@ -29,7 +29,7 @@ from dfnet.evaluation.metrics import INDOOR_THRESHOLDS, threshold_key
 from dfnet.evaluation.plots import plot_error_cdfs, plot_trajectories
 from dfnet.evaluation.posefiles import PoseFile, read_poses
 from dfnet.evaluation.report_renders import RenderFigureConfig, RenderRuns, render_figures
-from dfnet.runs import Run, load_run
+from dfnet.runs import PAPER_PROTOCOL_SUFFIX, Run, load_run
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +126,7 @@ def collect_results(run: RunInfo, split: str) -> list[MethodResult]:
 
 
 def _sort_key(r: MethodResult) -> tuple:
-    base = r.label.split(" + ")[0]
+    base = r.label.split(" + ")[0].removesuffix(PAPER_PROTOCOL_SUFFIX)
     order = ROW_ORDER.get(base, 0.5 if base.startswith("retrieval") else 9)  # retrieval beside the baseline
     return (order, " + " in r.label, r.label)
 
