@@ -16,7 +16,7 @@ import os
 from bench._report import add_section_args, heading, machine, write_section
 from dfnet.config import preset
 from dfnet.data.synthetic.trajectory import TEST_VISIT
-from dfnet.pipeline.demo import DEMO_PRESETS, DemoConfig, run_demo, summary_table
+from dfnet.pipeline.demo import DEMO_PRESETS, UNLABELED_SOURCES, DemoConfig, run_demo, summary_table
 
 TIMING_KEYS = ("ms_per_image",)
 """Evaluation keys that measure time, so differ between runs; every other key must be identical."""
@@ -24,11 +24,9 @@ TIMING_KEYS = ("ms_per_image",)
 
 def settings(cfg: DemoConfig) -> str:
     """The demo's sizes and budgets in one sentence."""
-    unlabeled = (
-        "every 5th test frame (the paper's protocol)"
-        if cfg.finetune_protocol == "paper"
-        else f"the unlabeled walk '{cfg.unlabeled_walk}' (the clean protocol)"
-    )
+    unlabeled = UNLABELED_SOURCES[cfg.finetune_protocol][1]
+    if cfg.finetune_protocol == "clean":
+        unlabeled += f", walk '{cfg.unlabeled_walk}'"
     return (
         f"{cfg.n_train} training frames at {cfg.height}x{cfg.width}; NeRF-H {cfg.nerf_steps} steps (then the "
         f"frame-code NeRF-W, {cfg.nerfw_steps} steps) on one core beside the baseline (at most "

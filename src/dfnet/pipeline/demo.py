@@ -151,20 +151,27 @@ def _build_retrieval(scene: Path, out: Path, dfnet_run: Path, device: str | None
     build_retrieval(scene, out, RetrievalConfig(descriptor="run", dfnet_run=str(dfnet_run)), device=pick_device(device))
 
 
-def _unlabeled_count(cfg: DemoConfig) -> int:
-    """Frames DFNet_dm fine-tunes on."""
-    return math.ceil(cfg.n_test / 5) if cfg.finetune_protocol == "paper" else cfg.n_unlabeled - cfg.n_unlabeled // 4
-
-
-_UNLABELED_WORDS = {"paper": "every 5th test frame, unlabeled", "clean": "the unlabeled sequence"}
+UNLABELED_SOURCES: dict[str, tuple[str, str]] = {
+    "paper": ("test", "every 5th test frame, unlabeled (the paper's protocol)"),
+    "clean": ("unlabeled", "the unlabeled sequence (the clean protocol)"),
+}
+"""``DemoConfig.finetune_protocol`` -> (the scene split DFNet_dm fine-tunes on, what it is in words)."""
 
 
 def demo_unlabeled(scene: Path, cfg: DemoConfig) -> str:
     """DFNet_dm's ``DATA:SPLIT``."""
-    return f"{scene}:test" if cfg.finetune_protocol == "paper" else f"{scene}:unlabeled"
+    return f"{scene}:{UNLABELED_SOURCES[cfg.finetune_protocol][0]}"
 
 
-def _estimates(cfg: DemoConfig) -> dict[str, float]:
+def _unlabeled_count(cfg: DemoConfig, ft: FinetuneConfig) -> int:
+    """Frames DFNet_dm trains on (the paper's protocol takes every 5th test frame of the indoor room)."""
+    from dfnet.training.unlabeled import holdout_positions
+
+    n = math.ceil(cfg.n_test / 5) if cfg.finetune_protocol == "paper" else cfg.n_unlabeled
+    return n - (len(holdout_positions(n, ft.holdout_every, ft.max_holdout)) if ft.holdout_every else 0)
+
+
+def _estimates(cfg: DemoConfig, ft: FinetuneConfig) -> dict[str, float]:
     """Rough seconds per stage on 2 CPU cores, for the progress line's ETA only (nothing stops on them)."""
     px = (cfg.height * cfg.width) / (120 * 160)
     train = cfg.n_train * 0.9  # the rest is held out for validation
@@ -174,7 +181,7 @@ def _estimates(cfg: DemoConfig) -> dict[str, float]:
         "scene": 2 + 25 * px * (cfg.n_train + cfg.n_test + cfg.n_unlabeled) / 500,
         "nerf": 5 + max(nerf_s, baseline_s),
         "apr": 5 + 0.046 * train * cfg.dfnet_epochs,
-        "dfnet_dm": 5 + 0.07 * _unlabeled_count(cfg) * cfg.finetune_epochs,
+        "dfnet_dm": 5 + 0.07 * _unlabeled_count(cfg, ft) * cfg.finetune_epochs,
         "eval": 5 + 0.07 * px * cfg.n_test * cfg.refine_steps,
         "report": 10,
     }
@@ -282,7 +289,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         path = write_report(runs, out / "report", renders=cfg.report_renders, title="dfnet demo: the synthetic room")
         return {"path": str(path), "html": str(Path(path).with_suffix(".html"))}
 
-    eta = _estimates(cfg)
+    eta = _estimates(cfg, t.finetune)
     stages = [
         Stage("scene", "generate the synthetic scene", eta["scene"], make, scene / "TrainSplit.txt"),
         Stage(
@@ -297,7 +304,7 @@ def demo_stages(out: Path, cfg: DemoConfig, device: str | None = None, progress:
         Stage("apr", "train DFNet (render pairs, triplet mining, RVS)", eta["apr"], dfnet_stage, dfn / "model.pt"),
         Stage(
             "dfnet_dm",
-            f"fine-tune DFNet_dm ({_UNLABELED_WORDS[cfg.finetune_protocol]})",
+            f"fine-tune DFNet_dm on {UNLABELED_SOURCES[cfg.finetune_protocol][1]}",
             eta["dfnet_dm"],
             dm_stage,
             dm / "model.pt",

@@ -132,11 +132,8 @@ def resolve_unlabeled(
         raise DataError(path, f"no split {split!r} for the unlabeled frames; this scene has {sorted(scene.splits)}")
     indices = subsample_per_sequence(scene, np.asarray(scene.split(split)), skip)
     if len(indices) < (2 if holdout_every else 1):
-        raise DataError(
-            path,
-            f"split {split!r} has {len(indices)} frame(s) after subsampling by {skip}; "
-            "need at least 2 (one to train on, one held out)",
-        )
+        need = "at least 2 (one to train on, one held out)" if holdout_every else "at least 1 to train on"
+        raise DataError(path, f"split {split!r} has {len(indices)} frame(s) after subsampling by {skip}; need {need}")
     hold = holdout_positions(len(indices), holdout_every, max_holdout)
     train_idx = np.delete(indices, hold) if holdout_every else indices
     return UnlabeledSet(
