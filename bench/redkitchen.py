@@ -167,6 +167,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             if protocol == "paper" and a.paper_holdout_every is not None
             else ()
         )
+        scale = ("--render-scale", str(a.render_scale)) if a.render_scale is not None else ()
         out.append(
             Stage(
                 name,
@@ -187,6 +188,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         "--matching",
                         matching,
                         *held,
+                        *scale,
                         *_budget(a.finetune_minutes),
                         "--no-progress",
                     ),
@@ -583,8 +585,14 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         if a.paper_holdout_every is not None
         else ""
     )
+    scale = (
+        f"; every DFNet_dm run with `--render-scale {a.render_scale}` (renders at that fraction of the regressor's "
+        "input size, in fine-tuning and in its refinement rows)"
+        if a.render_scale is not None
+        else ""
+    )
     dm = (
-        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}"
+        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}{scale}"
         if "dm-paper-feature" in cpu
         else ""
     )
@@ -857,6 +865,13 @@ def main(argv: list[str] | None = None) -> None:
         type=int,
         default=None,
         help="hold-out of the paper-protocol DFNet_dm runs (dfnet finetune --holdout-every; default the cpu preset's)",
+    )
+    ap.add_argument(
+        "--render-scale",
+        type=float,
+        default=None,
+        help="render scale of every DFNet_dm run (dfnet finetune --render-scale; default the cpu preset's); "
+        "their refinement rows use it too",
     )
     ap.add_argument("--refine-frames", type=int, default=20)
     ap.add_argument("--refine-steps", type=int, default=50)
