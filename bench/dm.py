@@ -125,8 +125,16 @@ def finetune_result(out: Path, scene: Path) -> dict:
     }
 
 
-def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], cfgs: dict[str, RefineConfig]) -> dict:
-    """Median error before/after ``N`` refinement steps on the first test frames, and ms per image."""
+def refine_gains(
+    run: Path,
+    scene: Path,
+    n_frames: int,
+    steps: tuple[int, ...],
+    cfgs: dict[str, RefineConfig],
+    render_scale: float | None = None,
+) -> dict:
+    """Median error before/after ``N`` refinement steps on evenly spread test frames, and ms per image; the
+    renders at the run's own size or at ``render_scale`` of the input size."""
     loc = RunLocalizer(run)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
     idx = torch.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().long()
@@ -138,7 +146,7 @@ def refine_gains(run: Path, scene: Path, n_frames: int, steps: tuple[int, ...], 
     res: dict = {"n_frames": len(idx), "before": {"median_t_m": before[0], "median_r_deg": before[1]}, "runs": []}
     for cname, rc in cfgs.items():
         # the setting's rates and update with the run's own matching, of the kind the setting names
-        own = refine_config_for_run(loc.info, rc.matching.matching)
+        own = refine_config_for_run(loc.info, rc.matching.matching, render_scale)
         loc.refine_config = dataclasses.replace(rc, matching=own.matching)
         for n in steps:
             t_start = time.perf_counter()

@@ -199,11 +199,12 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             )
         )
     out.append(Stage(f"curves-{src}", (("@curves", f"{w}/{src}", "8", "3"),), "curves.json", (src, "nerf-histogram")))
+    scale = () if a.refine_render_scale is None else (str(a.refine_render_scale),)
     for run in (src, "dm-paper-feature", "dm-paper-photometric", "dm-clean-feature", "dm-clean-photometric"):
         out.append(
             Stage(
                 f"refine-{run}",
-                (("@refine", f"{w}/{run}", str(a.refine_frames), str(a.refine_steps)),),
+                (("@refine", f"{w}/{run}", str(a.refine_frames), str(a.refine_steps), *scale),),
                 "refine.json",
                 (run, "nerf-histogram"),
             )
@@ -304,8 +305,9 @@ def run_stage(st: Stage, work: Path) -> dict:
     return rec
 
 
-def refine_one(run: Path, n_frames: int, steps: int) -> None:
-    """Refinement (feature and photometric, ``steps`` steps) of ``n_frames`` evenly spread test frames."""
+def refine_one(run: Path, n_frames: int, steps: int, render_scale: float | None = None) -> None:
+    """Refinement (feature and photometric, ``steps`` steps) of ``n_frames`` evenly spread test frames, the
+    renders at the run's own size or at ``render_scale``."""
     import torch
 
     from bench.dm import REFINE_CONFIGS, refine_gains
@@ -317,7 +319,7 @@ def refine_one(run: Path, n_frames: int, steps: int) -> None:
     }
     data = json.loads((run / "config.json").read_text())["data"]
     t0 = time.process_time()
-    res = refine_gains(run, Path(data), n_frames, (steps,), cfgs)
+    res = refine_gains(run, Path(data), n_frames, (steps,), cfgs, render_scale)
     res["cpu_s"] = round(time.process_time() - t0, 1)
     out = run.parent / f"refine-{run.name}"
     out.mkdir(parents=True, exist_ok=True)
@@ -629,7 +631,13 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
                 f"{_mean(done, 'median_r_deg'):.2f} deg."
             )
     if res["refine"]:
-        lines += ["", "Test-time refinement (pivot update, lr 0.01 rad / 0.03 m; evenly spread test frames):", ""]
+        at = (
+            "each run's own render size"
+            if a.refine_render_scale is None
+            else f"renders at {a.refine_render_scale} of the input size per side (`--refine-render-scale`)"
+        )
+        head = f"Test-time refinement (pivot update, lr 0.01 rad / 0.03 m; {at}; evenly spread test frames):"
+        lines += ["", head, ""]
         rows = []
         for run, r in res["refine"].items():
             for x in r["runs"]:
@@ -815,7 +823,7 @@ def _over_seeds(poses: dict, a: argparse.Namespace) -> list[str]:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--refine-one"]:
-        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]))
+        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]))
         return
     if argv[:1] == ["--curves-one"]:
         curves_one(Path(argv[1]), int(argv[2]), int(argv[3]))
@@ -871,7 +879,13 @@ def main(argv: list[str] | None = None) -> None:
         type=float,
         default=None,
         help="render scale of every DFNet_dm run (dfnet finetune --render-scale; default the cpu preset's); "
-        "their refinement rows use it too",
+        "their refinement rows use it too unless --refine-render-scale is given",
+    )
+    ap.add_argument(
+        "--refine-render-scale",
+        type=float,
+        default=None,
+        help="render scale of every refinement row (dfnet eval --refine-render-scale; default: each run's own)",
     )
     ap.add_argument("--refine-frames", type=int, default=20)
     ap.add_argument("--refine-steps", type=int, default=50)

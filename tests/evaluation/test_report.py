@@ -9,7 +9,7 @@ import pytest
 from dfnet.cli.main import main
 from dfnet.evaluation.compare import evaluate_pose_files
 from dfnet.evaluation.posefiles import write_poses
-from dfnet.evaluation.report import figure_count, run_label, write_report
+from dfnet.evaluation.report import collect_results, figure_count, read_run, run_label, write_report
 from dfnet.runs import DfnetRun, FinetuneRun, NerfRun, write_run
 from dfnet.training.dfnet_config import DfnetConfig
 from dfnet.training.finetune_config import FinetuneConfig
@@ -87,6 +87,26 @@ def test_report_from_fake_runs(tmp_path):
     assert base64.b64decode(first)[:8] == b"\x89PNG\r\n\x1a\n"
     # what could not be made is listed, not crashed on
     assert "## Missing" in text and "not-a-run" in text and "no NeRF-H run" in text
+
+
+def test_refinement_rows_are_named_by_their_settings(tmp_path):
+    run, metrics = fake_run(tmp_path, "dfnet", "dfnet", 0.05)
+    refined = {
+        "eval-test-refine50.json": {"refine": 50},
+        "eval-test-refine50-photometric-scale1.json": {
+            "refine": 50,
+            "refine_matching": "photometric",
+            "refine_render_scale": 1.0,
+        },
+    }
+    for name, how in refined.items():
+        (run / name).write_text(json.dumps({**metrics, **how}))
+    labels = {r.label for r in collect_results(read_run(run), "test")}
+    assert labels == {
+        "DFNet",
+        "DFNet + 50-step refinement",
+        "DFNet + 50-step photometric refinement (render scale 1)",
+    }
 
 
 def test_report_cli_without_renders(tmp_path, capsys):

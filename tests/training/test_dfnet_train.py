@@ -245,3 +245,10 @@ def test_eval_with_refinement_uses_renderer(scene, tmp_path):
     assert not np.allclose(photo.world_from_cam, p.world_from_cam)
     res = evaluate_run(run, "test", refine=2, refine_matching="photometric", renderer=r)
     assert res["refine_matching"] == "photometric" and (run / "eval-test-refine2-photometric.json").is_file()
+    # renders at the input size instead of the run's half size: other poses, their own result files
+    full = predict_split(run, "test", refine=2, renderer=r, refine_render_scale=1.0)
+    assert not np.allclose(full.world_from_cam, p.world_from_cam)
+    res = evaluate_run(run, "test", refine=2, refine_render_scale=1.0, renderer=r)
+    assert res["refine_render_scale"] == 1.0 and (run / "eval-test-refine2-scale1.json").is_file()
+    with pytest.raises(ConfigError, match=r"render scale is a fraction of the input size, in \(0, 1\]: 2"):
+        predict_split(run, "test", refine=2, renderer=r, refine_render_scale=2.0)

@@ -134,6 +134,9 @@ def test_finetune_resume_and_localize(runs, tmp_path, capsys):
     assert main(["localize", str(out), str(png), "--refine", "3", "--refine-matching", "photometric", "--json"]) == 0
     (photo,) = json.loads(capsys.readouterr().out)["images"]
     assert photo["loss"] < 0.5 and photo["loss"] != r["loss"]  # an RGB mean squared error, not the cosine loss
+    assert main(["localize", str(out), str(png), "--refine", "3", "--refine-render-scale", "1", "--json"]) == 0
+    (full,) = json.loads(capsys.readouterr().out)["images"]
+    assert full["world_from_cam"] != r["world_from_cam"]  # renders at the input size, not the run's own
     assert len(r["world_from_cam"]) == 12 and len(r["quaternion_xyzw"]) == 4
     assert r["loss"] <= r["initial_loss"]
     rot = np.asarray(r["world_from_cam"]).reshape(3, 4)[:, :3]

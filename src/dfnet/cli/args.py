@@ -75,6 +75,20 @@ def arg(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def refine_matching_arg() -> Any:
+    """``--refine-matching`` of the commands that refine (``dfnet eval``, ``dfnet localize``)."""
+    return arg(
+        None,
+        help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
+        choices=Choices("dfnet.localization.matching:MatchingKind"),
+    )
+
+
+def refine_render_scale_arg() -> Any:
+    """``--refine-render-scale`` of the commands that refine."""
+    return arg(None, help="render size of the refinement, a fraction of the input size per side (default: the run's)")
+
+
 def _unwrap_optional(tp):
     if get_origin(tp) in (typing.Union, types.UnionType):
         inner = [a for a in get_args(tp) if a is not type(None)]

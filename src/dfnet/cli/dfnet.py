@@ -6,7 +6,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from dfnet.cli.args import Choices, arg
+from dfnet.cli.args import Choices, arg, refine_matching_arg, refine_render_scale_arg
 from dfnet.cli.main import Command
 
 _CFG = "dfnet.training.dfnet_config:DfnetConfig"
@@ -120,11 +120,8 @@ class EvalOptions:
     split: str = arg("test", help="split of the run's dataset to evaluate")
     json: bool = arg(False, help="print the result as JSON")
     refine: int = arg(0, help="test-time refinement steps per image (direct feature matching against NeRF-H)")
-    refine_matching: str | None = arg(
-        None,
-        help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
-        choices=Choices("dfnet.localization.matching:MatchingKind"),
-    )
+    refine_matching: str | None = refine_matching_arg()
+    refine_render_scale: float | None = refine_render_scale_arg()
     split_rule: str | None = arg(
         None,
         help="train/test split of the dataset (default: the run's own)",
@@ -135,7 +132,7 @@ class EvalOptions:
 
 def format_result(run: Path, r: dict) -> str:
     acc = ", ".join(f"{k} {100 * v:.1f}%" for k, v in r["acc"].items())
-    how = f" ({r['refine_matching']})" if "refine_matching" in r else ""
+    how = "".join(f", {k.removeprefix('refine_')} {r[k]}" for k in ("refine_matching", "refine_render_scale") if k in r)
     return (
         f"{run} [{r['split']}, n={r['n']}, refine {r['refine']}{how}]\n"
         f"  median {r['median_t_m']:.4f} m, {r['median_r_deg']:.3f} deg\n"
@@ -148,7 +145,15 @@ def format_result(run: Path, r: dict) -> str:
 def run_eval(o: EvalOptions) -> int:
     from dfnet.evaluation.run_eval import evaluate_run
 
-    r = evaluate_run(o.run, o.split, o.refine, o.refine_matching, device=o.device, split_rule=o.split_rule)
+    r = evaluate_run(
+        o.run,
+        o.split,
+        o.refine,
+        o.refine_matching,
+        o.refine_render_scale,
+        device=o.device,
+        split_rule=o.split_rule,
+    )
     print(json.dumps(r, indent=2) if o.json else format_result(o.run, r))
     return 0
 

@@ -6,7 +6,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from dfnet.cli.args import Choices, arg
+from dfnet.cli.args import Choices, arg, refine_matching_arg, refine_render_scale_arg
 from dfnet.cli.main import Command
 
 _CFG = "dfnet.training.finetune_config:FinetuneConfig"
@@ -111,11 +111,8 @@ class LocalizeOptions:
     run: Path = arg(help="a DFNet or DFNet_dm run", positional=True)
     images: tuple[Path, ...] = arg(help="image files (PNG/JPEG), resized to the run's input size", positional=True)
     refine: int = arg(0, help="test-time refinement steps per image (direct matching against NeRF-H)")
-    refine_matching: str | None = arg(
-        None,
-        help="loss of the refinement (default: the run's own; photometric: RGB error against the render)",
-        choices=Choices("dfnet.localization.matching:MatchingKind"),
-    )
+    refine_matching: str | None = refine_matching_arg()
+    refine_render_scale: float | None = refine_render_scale_arg()
     json: bool = arg(False, help="print one JSON document instead of text")
     nerf: Path | None = arg(None, help="NeRF-H run (default: the one recorded in the run)")
     intrinsics: tuple[float, ...] | None = arg(
@@ -152,6 +149,7 @@ def run_localize(o: LocalizeOptions) -> int:
         device=o.device,
         with_loss=o.loss,
         refine_matching=o.refine_matching,
+        refine_render_scale=o.refine_render_scale,
     )
     if o.json:
         print(

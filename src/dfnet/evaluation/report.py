@@ -116,8 +116,9 @@ def collect_results(run: RunInfo, split: str) -> list[MethodResult]:
         label = run.label
         refine = metrics.get("refine")
         if isinstance(refine, int) and refine > 0:
-            kind = metrics.get("refine_matching")
+            kind, scale = metrics.get("refine_matching"), metrics.get("refine_render_scale")
             label += f" + {refine}-step {kind} refinement" if kind else f" + {refine}-step refinement"
+            label += f" (render scale {scale:g})" if scale is not None else ""
         elif suffix:
             label += f" + {suffix.strip('-_')}"
         pred = run.path / f"predictions-{split}{suffix}.txt"

@@ -61,6 +61,7 @@ def _refine(
     info: DfnetRun | FinetuneRun,
     renderer=None,
     matching: str | None = None,
+    render_scale: float | None = None,
 ):
     from dfnet.localization.refine import refine_config_for_run, refine_poses
 
@@ -81,7 +82,7 @@ def _refine(
             frames.intrinsics[sl],
             frames.histograms[sl],
             steps,
-            refine_config_for_run(info, matching),
+            refine_config_for_run(info, matching, render_scale),
         )
         poses.append(res.world_from_cam_apr.detach())
         losses.append(res.loss.detach())
@@ -97,13 +98,15 @@ def predict_split(
     device: str | torch.device | None = None,
     renderer=None,
     refine_matching: str | None = None,
+    refine_render_scale: float | None = None,
     split_rule: str | None = None,
 ) -> Predictions:
     """Predict every frame of ``split`` of the run's dataset with its selected model (``RUN/model.pt``).
 
     ``refine`` > 0 refines each pose by that many steps of direct matching against the run's NeRF-H
-    (``renderer`` overrides loading it, for tests), with the run's own matching loss or ``refine_matching``
-    ('feature' or 'photometric'). ``split_rule`` replaces the run's own (:mod:`dfnet.data.splits`).
+    (``renderer`` overrides loading it, for tests), with the run's own matching loss and render size, or
+    ``refine_matching`` ('feature' or 'photometric') and ``refine_render_scale`` (a fraction of the input size
+    per side). ``split_rule`` replaces the run's own (:mod:`dfnet.data.splits`).
     """
     from dfnet.models.dfnet import load_dfnet
 
@@ -133,8 +136,9 @@ def predict_split(
     apr = torch.cat([project_to_so3(m[..., :3]), m[..., 3:]], dim=-1)
     loss = None
     if refine > 0:
+        how = (refine_matching, refine_render_scale)
         (apr, loss_t), t_ref = _timed(
-            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, info, renderer, refine_matching), dev
+            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, info, renderer, *how), dev
         )
         seconds += t_ref
         apr = apr.double()
@@ -152,16 +156,24 @@ def predict_split(
 
 
 def evaluate_run(
-    run: str | Path, split: str = "test", refine: int = 0, refine_matching: str | None = None, **kw
+    run: str | Path,
+    split: str = "test",
+    refine: int = 0,
+    refine_matching: str | None = None,
+    refine_render_scale: float | None = None,
+    **kw,
 ) -> dict:
     """Errors of ``split`` (metric keys of :func:`summarize_errors` plus ``ms_per_image``, ``split``, ``refine``,
-    and ``refine_matching`` when given).
+    and ``refine_matching`` and ``refine_render_scale`` when given).
 
     Writes ``RUN/eval-<split>.json`` and ``RUN/predictions-<split>.txt`` (12col: name + 12 numbers, raw frame);
-    with refinement the names end in ``-refine<N>`` (and ``-<refine_matching>`` when given).
+    with refinement the names end in ``-refine<N>`` (then ``-<refine_matching>`` and ``-scale<refine_render_scale>``
+    when given: ``eval-test-refine50-photometric-scale1.json``).
     """
     run = Path(run)
-    p = predict_split(run, split, refine, refine_matching=refine_matching, **kw)
+    p = predict_split(
+        run, split, refine, refine_matching=refine_matching, refine_render_scale=refine_render_scale, **kw
+    )
     t_err, r_err = pose_errors(torch.from_numpy(p.world_from_cam), torch.from_numpy(p.gt))
     result = {
         **summarize_errors(t_err.numpy(), r_err.numpy(), outdoor=p.outdoor),
@@ -173,6 +185,9 @@ def evaluate_run(
     if refine and refine_matching is not None:
         result["refine_matching"] = refine_matching
         suffix += f"-{refine_matching}"
+    if refine and refine_render_scale is not None:
+        result["refine_render_scale"] = float(refine_render_scale)
+        suffix += f"-scale{refine_render_scale:g}"
     atomic_write_json(run / f"eval-{suffix}.json", result)
     export_predictions(
         run / f"predictions-{suffix}.txt",
@@ -182,7 +197,8 @@ def evaluate_run(
         "12col",
         loss=p.loss,
         header=f"dfnet eval {run} --split {split} --refine {refine}"
-        f"{' --refine-matching ' + refine_matching if 'refine_matching' in result else ''}: "
+        f"{' --refine-matching ' + refine_matching if 'refine_matching' in result else ''}"
+        f"{f' --refine-render-scale {refine_render_scale:g}' if 'refine_render_scale' in result else ''}: "
         "camera-to-world, raw frame",
     )
     log.info(

@@ -139,17 +139,19 @@ def localize_images(
     device: str | torch.device | None = None,
     with_loss: bool = True,
     refine_matching: str | None = None,
+    refine_render_scale: float | None = None,
 ) -> list[Localization]:
     """Localize image files, one at a time. Each is resized to the run's input size.
 
     ``intrinsics`` (fx, fy, cx, cy) are in pixels of the given images (all the same size), else the
     run's dataset's are used. ``with_loss`` renders at the pose to report the matching loss (needs the
-    run's NeRF-H; always on when ``refine > 0``). ``refine_matching`` ('feature' or 'photometric') replaces
-    the run's own matching loss.
+    run's NeRF-H; always on when ``refine > 0``). ``refine_matching`` ('feature' or 'photometric') and
+    ``refine_render_scale`` (a fraction of the input size per side) replace the run's own matching loss and
+    render size.
     """
     loc = RunLocalizer(run, device, nerf_run)
-    if refine_matching is not None:
-        loc.refine_config = refine_config_for_run(loc.info, refine_matching)
+    if refine_matching is not None or refine_render_scale is not None:
+        loc.refine_config = refine_config_for_run(loc.info, refine_matching, refine_render_scale)
     hw = loc.hw
     base_k = None if intrinsics is not None else loc.default_intrinsics()
     want_loss = with_loss or refine > 0

@@ -23,6 +23,7 @@ import torch
 from torch import Tensor
 
 from dfnet.data.images import scale_intrinsics
+from dfnet.errors import ConfigError
 from dfnet.geometry import compose, pivot_update, project_to_so3, se3_exp
 from dfnet.localization.matching import MatchingConfig, extract_features, low_res_hw, matching_loss, render_for_matching
 from dfnet.runs import DfnetRun, FinetuneRun
@@ -61,10 +62,15 @@ class RefineResult:
     """(B,) matching loss at the (SVD-projected) starting poses."""
 
 
-def refine_config_for_run(run: DfnetRun | FinetuneRun, matching: str | None = None) -> RefineConfig:
+def refine_config_for_run(
+    run: DfnetRun | FinetuneRun, matching: str | None = None, render_scale: float | None = None
+) -> RefineConfig:
     """The refinement a run implies: a DFNet_dm run refines with its own matching; a DFNet run with L_dm
     on the finest level at its own render size (``render_hw`` / ``input_hw``). ``matching`` ('feature' or
-    'photometric') replaces the kind of loss, at the same render size."""
+    'photometric') replaces the kind of loss, ``render_scale`` (a fraction of the input size per side, in
+    (0, 1]) the render size."""
+    if render_scale is not None and not 0 < render_scale <= 1:
+        raise ConfigError(f"the refinement's render scale is a fraction of the input size, in (0, 1]: {render_scale}")
     if isinstance(run, FinetuneRun):
         mc = MatchingConfig(
             matching=run.option("matching"),
@@ -76,6 +82,8 @@ def refine_config_for_run(run: DfnetRun | FinetuneRun, matching: str | None = No
         mc = MatchingConfig(render_scale=run.render_hw[0] / run.input_hw[0])
     if matching is not None:
         mc = dataclasses.replace(mc, matching=matching)
+    if render_scale is not None:
+        mc = dataclasses.replace(mc, render_scale=render_scale)
     return RefineConfig(matching=mc)
 
 
