@@ -820,17 +820,8 @@ def _over_seeds(poses: dict, a: argparse.Namespace) -> list[str]:
     return out
 
 
-def main(argv: list[str] | None = None) -> None:
-    argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--refine-one"]:
-        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]))
-        return
-    if argv[:1] == ["--curves-one"]:
-        curves_one(Path(argv[1]), int(argv[2]), int(argv[3]))
-        return
-    if argv[:1] == ["--view-one"]:
-        view_one(Path(argv[1]), Path(argv[2]), argv[3:])
-        return
+def parser() -> argparse.ArgumentParser:
+    """The benchmark's options (``main``'s argv without the helper forms)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--work", type=Path, default=Path("bench-out/redkitchen"))
@@ -892,6 +883,21 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--stages", nargs="*", default=None, help="stages to run (default all; 'none': only write)")
     ap.add_argument("--expect", nargs="*", default=None, help="stages the section reports as missing (default all)")
     add_section_args(ap, "redkitchen")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--refine-one"]:
+        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]))
+        return
+    if argv[:1] == ["--curves-one"]:
+        curves_one(Path(argv[1]), int(argv[2]), int(argv[3]))
+        return
+    if argv[:1] == ["--view-one"]:
+        view_one(Path(argv[1]), Path(argv[2]), argv[3:])
+        return
+    ap = parser()
     a = ap.parse_args(argv)
     if not 0 <= a.pose_warmup < a.budget:
         ap.error(f"--pose-warmup must be at least 0 and below --budget ({a.budget}), got {a.pose_warmup}")

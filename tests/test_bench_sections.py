@@ -84,24 +84,26 @@ def test_demo_seeds_groups_runs_by_kind_variant_and_epochs(tmp_path):
     assert "counts, DFNet_dm below DFNet in 1 of 1 draws (room, seed) in median translation and in 1 in" in md
 
 
+def _redkitchen_args(tmp_path, *options):
+    """bench.redkitchen's options for a work folder in ``tmp_path``: small counts, one seed, then ``options``."""
+    small = ["--nerf-steps", "10", "--weights", "w.pth", "--refine-frames", "2", "--refine-steps", "2", "--seeds", "0"]
+    where = ["--work", str(tmp_path), "--data", str(tmp_path / "data"), "--dfnet-setup", ""]
+    return redkitchen.parser().parse_args([*where, *small, *options])
+
+
 def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(tmp_path):
-    def stage(name, warmup=0.0, intrinsics=None, lr_schedule=None):
-        a = argparse.Namespace(
-            work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
-            pose_warmup=warmup, seeds=[0], finetune_minutes=1.0, refine_frames=2, refine_steps=2,
-            intrinsics=intrinsics, lr_schedule=lr_schedule, dm_seeds=None, paper_holdout_every=None,
-        )  # fmt: skip
-        return next(st for st in redkitchen.stages(a) if st.name == name)
+    def stage(name, *options):
+        return next(st for st in redkitchen.stages(_redkitchen_args(tmp_path, *options)) if st.name == name)
 
     assert "--pose-warmup" not in stage("dfnet-s0").commands[0]
-    train, _ = stage("dfnet-s0", 6.0).commands
+    train, _ = stage("dfnet-s0", "--pose-warmup", "6").commands
     assert train[train.index("--pose-warmup") + 1] == "6.0" and train[train.index("--minutes") + 1] == "30.0"
     assert "--lr-schedule" not in stage("baseline-s0").commands[0]
     for name in ("baseline-s0", "dfnet-s0"):
-        train = stage(name, lr_schedule="cosine").commands[0]
+        train = stage(name, "--lr-schedule", "cosine").commands[0]
         assert train[train.index("--lr-schedule") + 1] == "cosine"
     assert "--intrinsics" not in stage("nerf-histogram").commands[0]
-    nerf = stage("nerf-histogram", intrinsics=[525.0, 525.0, 320.0, 240.0]).commands[0]
+    nerf = stage("nerf-histogram", "--intrinsics", "525", "525", "320", "240").commands[0]
     assert nerf[nerf.index("--intrinsics") + 1 :][:4] == ("525.0", "525.0", "320.0", "240.0")
 
 
@@ -123,11 +125,7 @@ def test_redkitchen_label_bounds_train_on_a_view_with_sequence3_as_training_spli
     assert (view / "seq-03").is_symlink() and (view / "seq-03").resolve() == (data / "seq-03").resolve()
     assert not (view / "TrainSplit.txt").is_symlink() and (data / "TrainSplit.txt").read_text() == "sequence1\n"
 
-    a = argparse.Namespace(
-        work=tmp_path, data=data, dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0, pose_warmup=0.0,
-        seeds=[0], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None, lr_schedule=None,
-        dm_seeds=None, paper_holdout_every=None,
-    )  # fmt: skip
+    a = _redkitchen_args(tmp_path)
     by_name = {st.name: st for st in redkitchen.stages(a)}
     view_cmd, train, *evals = by_name["labels-seq3"].commands
     assert view_cmd == ("@view", str(data), f"{tmp_path}/views/unlabeled", "unlabeled")
@@ -150,11 +148,7 @@ def test_paired_median_gap_interval_excludes_zero_only_for_a_consistent_gap():
 
 
 def test_redkitchen_paper_dfnet_dm_from_every_dm_seed_and_its_mean_ratio(tmp_path):
-    a = argparse.Namespace(
-        work=tmp_path, data=tmp_path / "data", dfnet_setup="", nerf_steps=10, weights="w.pth", budget=30.0,
-        pose_warmup=0.0, seeds=[0, 1, 2], finetune_minutes=5.0, refine_frames=2, refine_steps=2, intrinsics=None,
-        lr_schedule=None, dm_seeds=[0, 1, 2], paper_holdout_every=0,
-    )  # fmt: skip
+    a = _redkitchen_args(tmp_path, "--seeds", "0", "1", "2", "--dm-seeds", "0", "1", "2", "--paper-holdout-every", "0")
     by_name = {st.name: st for st in redkitchen.stages(a)}
     assert "dm-clean-feature-s1" not in by_name and by_name["dm-clean-feature"].commands[0][1] == f"{tmp_path}/dfnet-s0"
     for seed, name in ((0, "dm-paper-photometric"), (2, "dm-paper-photometric-s2")):
@@ -164,6 +158,13 @@ def test_redkitchen_paper_dfnet_dm_from_every_dm_seed_and_its_mean_ratio(tmp_pat
         )
         assert finetune[finetune.index("--holdout-every") + 1] == "0"  # --paper-holdout-every 0
     assert "--holdout-every" not in by_name["dm-clean-feature"].commands[0]  # the clean protocol keeps its hold-out
+    assert "--render-scale" not in by_name["dm-clean-feature"].commands[0]
+    assert by_name["refine-dm-clean-feature"].commands[0] == ("@refine", f"{tmp_path}/dm-clean-feature", "2", "2")
+    scaled = {st.name: st for st in redkitchen.stages(_redkitchen_args(tmp_path, "--render-scale", "1"))}
+    finetune = scaled["dm-clean-feature"].commands[0]
+    assert finetune[finetune.index("--render-scale") + 1] == "1.0"
+    refine = {st.name: st for st in redkitchen.stages(_redkitchen_args(tmp_path, "--refine-render-scale", "1"))}
+    assert refine["refine-dm-clean-feature"].commands[0][-1] == "1.0"
     poses = {f"dfnet-s{s}": {"median_t_m": 0.1, "median_r_deg": 2.0} for s in (0, 1, 2)}
     for s, suffix in ((0, ""), (1, "-s1"), (2, "-s2")):
         poses[f"dm-paper-feature{suffix}"] = {"median_t_m": 0.05 + 0.01 * s, "median_r_deg": 1.0}
