@@ -132,15 +132,17 @@ def refine_gains(
     steps: tuple[int, ...],
     cfgs: dict[str, RefineConfig],
     render_scale: float | None = None,
+    from_truth: bool = False,
 ) -> dict:
     """Median error before/after ``N`` refinement steps on evenly spread test frames, and ms per image; the
-    renders at the run's own size or at ``render_scale`` of the input size."""
+    renders at the run's own size or at ``render_scale`` of the input size. ``from_truth`` starts at the true
+    poses instead of the run's predictions: where each loss's minimum lies."""
     loc = RunLocalizer(run)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
     idx = torch.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().long()
     images, gt = frames.images[idx], frames.world_from_cam_apr[idx]
     k, hist = frames.intrinsics[idx], frames.histograms[idx]
-    init = loc.predict_apr(images)
+    init = gt if from_truth else loc.predict_apr(images)
     t0, r0 = pose_errors(init.cpu(), gt.cpu())
     before = error_medians(t0, r0)
     res: dict = {"n_frames": len(idx), "before": {"median_t_m": before[0], "median_r_deg": before[1]}, "runs": []}

@@ -209,6 +209,8 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                 (run, "nerf-histogram"),
             )
         )
+    optimum = ("@optimum", f"{w}/{src}", str(a.refine_frames), str(a.refine_steps), *scale)
+    out.append(Stage(f"optimum-{src}", (optimum,), "optimum.json", (src, "nerf-histogram")))
     return out + _clean_stages(a)
 
 
@@ -280,6 +282,10 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+HELPERS = {"@refine": "--refine-one", "@optimum": "--optimum-one", "@curves": "--curves-one", "@view": "--view-one"}
+"""A stage command's helper word -> the argv of this module that runs it."""
+
+
 def run_stage(st: Stage, work: Path) -> dict:
     """Run the stage's commands (each one thread); their CPU and wall times."""
     folder = work / st.name
@@ -287,7 +293,7 @@ def run_stage(st: Stage, work: Path) -> dict:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     rec = {"commands": [], "cpu_s": [], "wall_s": []}
     for cmd in st.commands:
-        helper = {"@refine": "--refine-one", "@curves": "--curves-one", "@view": "--view-one"}.get(cmd[0])
+        helper = HELPERS.get(cmd[0])
         argv = (
             [sys.executable, "-m", "bench.redkitchen", helper, *cmd[1:]]
             if helper
@@ -305,9 +311,10 @@ def run_stage(st: Stage, work: Path) -> dict:
     return rec
 
 
-def refine_one(run: Path, n_frames: int, steps: int, render_scale: float | None = None) -> None:
+def refine_one(run: Path, n_frames: int, steps: int, render_scale: float | None = None, kind: str = "refine") -> None:
     """Refinement (feature and photometric, ``steps`` steps) of ``n_frames`` evenly spread test frames, the
-    renders at the run's own size or at ``render_scale``."""
+    renders at the run's own size or at ``render_scale``, into ``WORK/refine-RUN``; ``kind`` 'optimum' starts
+    at the true poses instead (``WORK/optimum-RUN``: where each loss's minimum lies)."""
     import torch
 
     from bench.dm import REFINE_CONFIGS, refine_gains
@@ -319,11 +326,13 @@ def refine_one(run: Path, n_frames: int, steps: int, render_scale: float | None 
     }
     data = json.loads((run / "config.json").read_text())["data"]
     t0 = time.process_time()
-    res = refine_gains(run, Path(data), n_frames, (steps,), cfgs, render_scale)
+    res = refine_gains(run, Path(data), n_frames, (steps,), cfgs, render_scale, from_truth=kind == "optimum")
     res["cpu_s"] = round(time.process_time() - t0, 1)
-    out = run.parent / f"refine-{run.name}"
+    if render_scale is not None:
+        res["render_scale"] = render_scale
+    out = run.parent / f"{kind}-{run.name}"
     out.mkdir(parents=True, exist_ok=True)
-    (out / "refine.json").write_text(json.dumps(res, indent=2) + "\n")
+    (out / f"{kind}.json").write_text(json.dumps(res, indent=2) + "\n")
 
 
 def curves_one(run: Path, n_frames: int, n_dirs: int) -> None:
@@ -422,6 +431,8 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
                 res["poses"][name]["finetune"] = json.loads((work / name / "metrics.json").read_text())
     for p in sorted(work.glob("refine-*/refine.json")):
         res["refine"][p.parent.name[len("refine-") :]] = json.loads(p.read_text())
+    for p in sorted(work.glob("optimum-*/optimum.json")):
+        res.setdefault("optimum", {})[p.parent.name[len("optimum-") :]] = json.loads(p.read_text())
     for p in sorted(work.glob("curves-*/curves.json")):
         res.setdefault("curves", {})[p.parent.name[len("curves-") :]] = json.loads(p.read_text())
     for p in sorted(work.glob(f"*/{STAGE_FILE}")):
@@ -630,12 +641,12 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
                 f"\n{kind} over {len(done)} seeds: mean of the medians {_mean(done, 'median_t_m'):.3f} m / "
                 f"{_mean(done, 'median_r_deg'):.2f} deg."
             )
+    at = (
+        "each run's own render size"
+        if a.refine_render_scale is None
+        else f"renders at {a.refine_render_scale} of the input size per side (`--refine-render-scale`)"
+    )
     if res["refine"]:
-        at = (
-            "each run's own render size"
-            if a.refine_render_scale is None
-            else f"renders at {a.refine_render_scale} of the input size per side (`--refine-render-scale`)"
-        )
         head = f"Test-time refinement (pivot update, lr 0.01 rad / 0.03 m; {at}; evenly spread test frames):"
         lines += ["", head, ""]
         rows = []
@@ -667,6 +678,15 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
             ],
             rows,
         )
+    for run, r in res.get("optimum", {}).items():
+        lines += [
+            "",
+            f"Where each loss's minimum lies: {r['runs'][0]['steps']} refinement steps from the true pose at "
+            f"{r['n_frames']} of the same test frames ({run}'s features; {at}):",
+            "",
+        ]
+        rows = [[x["config"], f"{x['median_t_m']:.3f} / {x['median_r_deg']:.2f}"] for x in r["runs"]]
+        lines += table(["matching", "after, from the true pose (m / deg)"], rows)
     for run, c in res.get("curves", {}).items():
         e = c["as captured"]
         lines += [
@@ -890,6 +910,9 @@ def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--refine-one"]:
         refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]))
+        return
+    if argv[:1] == ["--optimum-one"]:
+        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]), kind="optimum")
         return
     if argv[:1] == ["--curves-one"]:
         curves_one(Path(argv[1]), int(argv[2]), int(argv[3]))

@@ -165,6 +165,8 @@ def test_redkitchen_paper_dfnet_dm_from_every_dm_seed_and_its_mean_ratio(tmp_pat
     assert finetune[finetune.index("--render-scale") + 1] == "1.0"
     refine = {st.name: st for st in redkitchen.stages(_redkitchen_args(tmp_path, "--refine-render-scale", "1"))}
     assert refine["refine-dm-clean-feature"].commands[0][-1] == "1.0"
+    # refinement from the true pose (where the losses' minimum lies), at the refinement's render size
+    assert refine["optimum-dfnet-s0"].commands[0] == ("@optimum", f"{tmp_path}/dfnet-s0", "2", "2", "1.0")
     poses = {f"dfnet-s{s}": {"median_t_m": 0.1, "median_r_deg": 2.0} for s in (0, 1, 2)}
     for s, suffix in ((0, ""), (1, "-s1"), (2, "-s2")):
         poses[f"dm-paper-feature{suffix}"] = {"median_t_m": 0.05 + 0.01 * s, "median_r_deg": 1.0}
