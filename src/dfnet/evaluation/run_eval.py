@@ -136,9 +136,9 @@ def predict_split(
     apr = torch.cat([project_to_so3(m[..., :3]), m[..., 3:]], dim=-1)
     loss = None
     if refine > 0:
-        how = (refine_matching, refine_render_scale)
+        overrides = (refine_matching, refine_render_scale)  # of the run's own loss and render size
         (apr, loss_t), t_ref = _timed(
-            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, info, renderer, *how), dev
+            lambda: _refine(model, nerf, frames, apr.float(), refine, dev, batch, info, renderer, *overrides), dev
         )
         seconds += t_ref
         apr = apr.double()
