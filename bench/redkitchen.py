@@ -908,11 +908,9 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--refine-one"]:
-        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]))
-        return
-    if argv[:1] == ["--optimum-one"]:
-        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]), kind="optimum")
+    if argv[:1] in (["--refine-one"], ["--optimum-one"]):  # RUN FRAMES STEPS [RENDER_SCALE]
+        kind = argv[0].removeprefix("--").removesuffix("-one")
+        refine_one(Path(argv[1]), int(argv[2]), int(argv[3]), *(float(v) for v in argv[4:5]), kind=kind)
         return
     if argv[:1] == ["--curves-one"]:
         curves_one(Path(argv[1]), int(argv[2]), int(argv[3]))
