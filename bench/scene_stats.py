@@ -68,7 +68,7 @@ def coverage(scene, split: str) -> dict:
     }
     if split == "test":  # how near the paper protocol's unlabeled frames lie to the other test frames
         idx = np.asarray(scene.split(split))
-        picked = subsample_per_sequence(scene, idx, default_skip(scene))
+        picked = subsample_per_sequence(scene, idx, default_skip(scene.outdoor))
         c = scene.world_from_cam_raw[:, :3, 3]
         gap = np.linalg.norm(c[np.setdiff1d(idx, picked)][:, None] - c[picked][None], axis=-1).min(1)
         out["to_paper_unlabeled_m"] = quartiles(gap)

@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from dfnet.data.images import scale_intrinsics
+from dfnet.errors import ConfigError
 
 EPS = 1e-6
 """Denominator guard of the cosine (the official ``feature_loss``)."""
@@ -81,6 +82,12 @@ class MatchingConfig:
     """Render at this fraction of the input size per side, then upsample bicubically (paper: 1/4)."""
     clamp: bool = True
     """Clamp the upsampled render to [0, 1], as DFNet's training pairs are (the official tiny render is not)."""
+
+
+def check_render_scale(scale: float | None, name: str = "render_scale") -> None:
+    """A render scale, when given, is a fraction of the input size per side: (0, 1]; ``name`` says whose."""
+    if scale is not None and not 0 < scale <= 1:
+        raise ConfigError(f"{name} is a fraction of the input size, in (0, 1]: {scale}")
 
 
 def low_res_hw(hw: tuple[int, int], scale: float) -> tuple[int, int]:

@@ -23,9 +23,15 @@ import torch
 from torch import Tensor
 
 from dfnet.data.images import scale_intrinsics
-from dfnet.errors import ConfigError
 from dfnet.geometry import compose, pivot_update, project_to_so3, se3_exp
-from dfnet.localization.matching import MatchingConfig, extract_features, low_res_hw, matching_loss, render_for_matching
+from dfnet.localization.matching import (
+    MatchingConfig,
+    check_render_scale,
+    extract_features,
+    low_res_hw,
+    matching_loss,
+    render_for_matching,
+)
 from dfnet.runs import DfnetRun, FinetuneRun
 
 log = logging.getLogger(__name__)
@@ -69,8 +75,7 @@ def refine_config_for_run(
     on the finest level at its own render size (``render_hw`` / ``input_hw``). ``matching`` ('feature' or
     'photometric') replaces the kind of loss, ``render_scale`` (a fraction of the input size per side, in
     (0, 1]) the render size."""
-    if render_scale is not None and not 0 < render_scale <= 1:
-        raise ConfigError(f"the refinement's render scale is a fraction of the input size, in (0, 1]: {render_scale}")
+    check_render_scale(render_scale, "the refinement's render scale")
     if isinstance(run, FinetuneRun):
         mc = MatchingConfig(
             matching=run.option("matching"),

@@ -164,10 +164,10 @@ def demo_unlabeled(scene: Path, cfg: DemoConfig) -> str:
 
 
 def _unlabeled_count(cfg: DemoConfig, ft: FinetuneConfig) -> int:
-    """Frames DFNet_dm trains on (the paper's protocol takes every 5th test frame of the indoor room)."""
-    from dfnet.training.unlabeled import holdout_positions
+    """Frames DFNet_dm trains on (the paper's protocol subsamples the indoor room's test sequence)."""
+    from dfnet.training.unlabeled import default_skip, holdout_positions
 
-    n = math.ceil(cfg.n_test / 5) if cfg.finetune_protocol == "paper" else cfg.n_unlabeled
+    n = math.ceil(cfg.n_test / default_skip(outdoor=False)) if cfg.finetune_protocol == "paper" else cfg.n_unlabeled
     return n - (len(holdout_positions(n, ft.holdout_every, ft.max_holdout)) if ft.holdout_every else 0)
 
 

@@ -39,7 +39,7 @@ from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import matrix_from_pose12
-from dfnet.localization.matching import MatchingConfig, matching_loss, render_for_matching
+from dfnet.localization.matching import MatchingConfig, check_render_scale, matching_loss, render_for_matching
 from dfnet.localization.refine import orthonormal_pose
 from dfnet.runs import DfnetRun, FinetuneRun, load_run, write_run
 from dfnet.training.distributed import DistContext, all_reduce_sum, barrier, init_distributed
@@ -403,8 +403,7 @@ def finetune(
     nerf_run, out, config = Path(nerf_run), Path(out), config or FinetuneConfig()
     if config.batch_size < 1 or (config.holdout_every != 0 and config.holdout_every < 2):
         raise ConfigError("batch_size must be >= 1 and holdout_every 0 (nothing held out) or >= 2")
-    if config.render_scale is not None and not 0 < config.render_scale <= 1:
-        raise ConfigError(f"render_scale is a fraction of the input size in (0, 1], got {config.render_scale}")
+    check_render_scale(config.render_scale)
     budget = Budget(epochs=config.epochs, minutes=config.minutes, clock=config.budget_clock)
     ctx = init_distributed(str(device) if device is not None else None)
     src, config = _source_run(Path(dfnet_run), config)

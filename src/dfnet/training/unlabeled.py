@@ -86,8 +86,9 @@ def holdout_positions(n: int, every: int, cap: int) -> np.ndarray:
     return pos
 
 
-def default_skip(scene: Scene) -> int:
-    return 2 if scene.outdoor else 5
+def default_skip(outdoor: bool) -> int:
+    """The paper protocol's subsampling of the test split: every 2nd frame outdoors, every 5th indoors."""
+    return 2 if outdoor else 5
 
 
 def split_frames(scene: Scene, indices: np.ndarray, name: str, hw: tuple[int, int]) -> Frames:
@@ -117,7 +118,7 @@ def resolve_unlabeled(
     scene = apply_split_rule(load_scene(path, normalization=normalization), split_rule or "files")
     if protocol == "paper":
         split = split or EVAL_SPLIT
-        skip = paper_skip or default_skip(scene)
+        skip = paper_skip or default_skip(scene.outdoor)
     elif protocol == "clean":
         split = split or "unlabeled"
         skip = 1
