@@ -47,6 +47,7 @@ class Stage:
     done: str
     """File (relative to the stage folder) whose presence means the stage is finished."""
     needs: tuple[str, ...] = ()
+    """Stages whose results the commands read; running before they finish is an error."""
 
 
 def _budget(minutes: float) -> tuple[str, ...]:
@@ -926,10 +927,14 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"--dm-seeds {a.dm_seeds} must be among --seeds {a.seeds} (DFNet_dm starts from those DFNet runs)")
     a.work = a.work.resolve()
     todo = stages(a)
+    done = {st.name: a.work / st.name / st.done for st in todo}
     wanted = None if a.stages is None else set(a.stages)
     for st in todo:
-        if (wanted is not None and st.name not in wanted) or (a.work / st.name / st.done).is_file():
+        if (wanted is not None and st.name not in wanted) or done[st.name].is_file():
             continue
+        missing = [n for n in st.needs if not done[n].is_file()]
+        if missing:
+            sys.exit(f"bench.redkitchen: stage {st.name} needs {', '.join(missing)}, not finished in {a.work}")
         if (a.work / st.name / STAGE_FILE).is_file():  # commands ran, the result is missing: rerun
             (a.work / st.name / STAGE_FILE).unlink()
         run_stage(st, a.work)

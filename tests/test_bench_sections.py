@@ -3,6 +3,7 @@
 import argparse
 import json
 
+import pytest
 from bench import _report, demo_seeds, dm, redkitchen
 from bench.research import dm_ceiling
 
@@ -105,6 +106,15 @@ def test_redkitchen_pose_warmup_splits_dfnet_budget_and_the_camera_reaches_nerf(
     assert "--intrinsics" not in stage("nerf-histogram").commands[0]
     nerf = stage("nerf-histogram", "--intrinsics", "525", "525", "320", "240").commands[0]
     assert nerf[nerf.index("--intrinsics") + 1 :][:4] == ("525.0", "525.0", "320.0", "240.0")
+
+
+def test_redkitchen_stage_refuses_to_run_before_what_it_needs(tmp_path, monkeypatch):
+    ran = []
+    monkeypatch.setattr(redkitchen, "run_stage", lambda st, work: ran.append(st.name))
+    argv = ["--work", str(tmp_path), "--data", str(tmp_path / "data"), "--dfnet-setup", "", "--stages", "dfnet-s0"]
+    with pytest.raises(SystemExit, match="stage dfnet-s0 needs nerf-histogram, not finished"):
+        redkitchen.main(argv)
+    assert ran == []
 
 
 def test_redkitchen_label_bounds_train_on_a_view_with_sequence3_as_training_split(tmp_path):
