@@ -440,12 +440,42 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
         res["cpu_min"][p.parent.name] = _cpu_min(work, p.parent.name)
     truth = {split: scene_ground_truth(a.data, split)[0] for split in ("test", "unlabeled")}
     res["clean"] = clean_diagnosis(work, a, scene, truth)
+    res["camera_axes"] = camera_axes(work, truth, [n for n in res["poses"] if n.startswith(("dfnet", "dm-"))])
     res["feature_vs_photometric"] = {
         protocol: gap
         for protocol in ("paper", "clean")
         if (gap := median_gap(work, truth, f"dm-{protocol}-feature", f"dm-{protocol}-photometric")) is not None
     }
     return res
+
+
+def camera_axes(work: Path, truth: dict, runs: list[str]) -> dict:
+    """Each evaluated run's test errors along the true camera's axes (x right, y down, z forward;
+    :func:`dfnet.geometry.camera_frame_errors`): median absolute turn about and step along each axis, and the
+    correlation of the turn about y with the step along x and of the turn about x with the step along y (a turn
+    and a sideways step that move the image alike)."""
+    import numpy as np
+    import torch
+
+    from dfnet.evaluation.compare import match_pose_files
+    from dfnet.evaluation.posefiles import read_poses
+    from dfnet.geometry import camera_frame_errors
+
+    out = {}
+    for run in runs:
+        if (pred := work / run / "predictions-test.txt").is_file():
+            m = match_pose_files(read_poses(pred), truth["test"])
+            turn, step = (
+                v.numpy()
+                for v in camera_frame_errors(*map(torch.from_numpy, (m.pred_world_from_cam, m.gt_world_from_cam)))
+            )
+            out[run] = {
+                "turn_deg": np.median(np.abs(turn), axis=0).tolist(),
+                "step_m": np.median(np.abs(step), axis=0).tolist(),
+                "corr_turn_y_step_x": float(np.corrcoef(turn[:, 1], step[:, 0])[0, 1]),
+                "corr_turn_x_step_y": float(np.corrcoef(turn[:, 0], step[:, 1])[0, 1]),
+            }
+    return out
 
 
 def _frame_errors(work: Path, truth: dict, run: str, split: str):
@@ -699,6 +729,26 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         rows = [[f"{m:g} m", *(f"{e[k]['trans'][i]:.4f}" for k in e)] for i, m in enumerate(c["trans_m"])]
         rows += [[f"{m:g} deg", *(f"{e[k]['rot'][i]:.4f}" for k in e)] for i, m in enumerate(c["rot_deg"])]
         lines += table(["offset", *e], rows)
+    if res.get("camera_axes"):
+        lines += [
+            "",
+            "Test errors along the true camera's axes (x right, y down, z forward; medians of the absolute values) "
+            "and how the turn and the step that move the image alike go together (correlation over the frames):",
+            "",
+        ]
+        rows = [
+            [
+                label.get(run, run),
+                " / ".join(f"{v:.2f}" for v in c["turn_deg"]),
+                " / ".join(f"{v:.3f}" for v in c["step_m"]),
+                f"{c['corr_turn_y_step_x']:+.2f}",
+                f"{c['corr_turn_x_step_y']:+.2f}",
+            ]
+            for run, c in res["camera_axes"].items()
+        ]
+        lines += table(
+            ["run", "turn about x / y / z (deg)", "step along x / y / z (m)", "turn y, step x", "turn x, step y"], rows
+        )
     lines += clean_markdown(res, a)
     lines += ["", "Targets of issue 16 on these runs:", "", *targets(res, a)]
     missing = [s.name for s in stages(a) if s.name not in cpu and (a.expect is None or s.name in a.expect)]

@@ -3,6 +3,7 @@ import math
 import torch
 
 from dfnet.geometry import (
+    camera_frame_errors,
     compose,
     invert,
     matrix_from_pose12,
@@ -15,6 +16,7 @@ from dfnet.geometry import (
     quaternion_from_matrix,
     se3_exp,
     so3_exp,
+    so3_log,
     to_homogeneous,
 )
 
@@ -120,3 +122,20 @@ def test_pivot_update_keeps_the_pivot_fixed_and_reduces_to_the_plain_update():
     assert torch.allclose(plain[:, :, :3], so3_exp(xi[:, :3]), atol=1e-12)
     assert torch.allclose(plain[:, :, 3], xi[:, 3:], atol=1e-12)
     assert torch.autograd.gradcheck(lambda x: pivot_update(x, depth), (xi.clone().requires_grad_(),))
+
+
+def test_so3_log_inverts_so3_exp_and_is_smooth_at_zero():
+    w = torch.tensor([[0.3, -1.2, 0.5], [1e-10, 0.0, -2e-10], [0.0, 3.0, 0.0]], dtype=torch.float64)
+    assert torch.allclose(so3_log(so3_exp(w)), w, atol=1e-12)
+
+
+def test_camera_frame_errors_are_the_offset_in_the_true_cameras_axes():
+    gt = torch.cat([random_rotations(4), torch.randn(4, 3, 1, dtype=torch.float64)], -1)
+    turn = torch.tensor([[0.0, math.radians(2.0), 0.0]] * 4, dtype=torch.float64)  # 2 degrees about camera y
+    step = torch.tensor([[0.05, 0.0, -0.02]] * 4, dtype=torch.float64)  # 5 cm right, 2 cm back, camera axes
+    pred = compose(gt, torch.cat([so3_exp(turn), step[..., None]], -1))
+    rot, t = camera_frame_errors(pose12_from_matrix(pred), gt)
+    assert torch.allclose(rot, torch.tensor([0.0, 2.0, 0.0], dtype=torch.float64).expand(4, 3), atol=1e-9)
+    assert torch.allclose(t, step, atol=1e-12)
+    t_err, r_err = pose_errors(pred, gt)
+    assert torch.allclose(t.norm(dim=-1), t_err) and torch.allclose(rot.norm(dim=-1), r_err)

@@ -25,6 +25,7 @@ Shapes: B batch, N rays or poses, S samples, H W image size.
 
 from dfnet.geometry.poses import (
     OPENGL_FROM_OPENCV,
+    camera_frame_errors,
     compose,
     error_medians,
     invert,
@@ -40,10 +41,11 @@ from dfnet.geometry.poses import (
 )
 from dfnet.geometry.rays import camera_rays, pixel_grid
 from dfnet.geometry.rvs import perturb_poses, rotation_about_world_axes
-from dfnet.geometry.se3 import pivot_update, se3_exp, so3_exp
+from dfnet.geometry.se3 import pivot_update, se3_exp, so3_exp, so3_log
 
 __all__ = [
     "OPENGL_FROM_OPENCV",
+    "camera_frame_errors",
     "camera_rays",
     "compose",
     "error_medians",
@@ -62,5 +64,6 @@ __all__ = [
     "rotation_angle_deg",
     "se3_exp",
     "so3_exp",
+    "so3_log",
     "to_homogeneous",
 ]

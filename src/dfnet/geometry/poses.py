@@ -6,6 +6,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from dfnet.geometry.se3 import so3_log
+
 OPENGL_FROM_OPENCV = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
 """Axis change between OpenCV (right, down, forward) and OpenGL (right, up, backward); its own inverse."""
 
@@ -127,21 +129,35 @@ def rotation_angle_deg(r_a: Tensor, r_b: Tensor) -> Tensor:
     return torch.rad2deg(torch.atan2(sin, cos))
 
 
+def _float64_matrices(p: Tensor) -> Tensor:
+    """(N, 3, 4) or (N, 12) poses as detached float64 (N, 3, 4) matrices."""
+    p = p.detach().to(torch.float64)
+    return matrix_from_pose12(p) if p.shape[-1] == 12 else p
+
+
 def pose_errors(pred: Tensor, gt: Tensor) -> tuple[Tensor, Tensor]:
     """Translation error (L2, in the poses' units, metres) and rotation error (degrees).
 
     Both rotations are projected onto SO(3) before measuring (released APR poses are not orthonormal).
     Computed in float64. Shape: (N, 3, 4) or (N, 12) each -> ((N,), (N,)).
     """
-    pred = pred.detach().to(torch.float64)
-    gt = gt.detach().to(torch.float64)
-    if pred.shape[-1] == 12:
-        pred = matrix_from_pose12(pred)
-    if gt.shape[-1] == 12:
-        gt = matrix_from_pose12(gt)
+    pred, gt = _float64_matrices(pred), _float64_matrices(gt)
     t_err = (pred[..., :3, 3] - gt[..., :3, 3]).norm(dim=-1)
     r_err = rotation_angle_deg(project_to_so3(pred[..., :3, :3]), project_to_so3(gt[..., :3, :3]))
     return t_err, r_err
+
+
+def camera_frame_errors(pred: Tensor, gt: Tensor) -> tuple[Tensor, Tensor]:
+    """The errors of :func:`pose_errors` along the ground-truth camera's own axes: the rotation vector of
+    ``R_gt^T R_pred`` in degrees, and the predicted centre minus the true one, in metres. Their norms are the
+    errors of :func:`pose_errors`; their components show which way a regressor errs (about the camera's y axis
+    together with along its x axis: the turn and the sideways step that move an image alike).
+    (N, 3, 4) or (N, 12) each -> ((N, 3), (N, 3))."""
+    pred, gt = _float64_matrices(pred), _float64_matrices(gt)
+    r_gt = project_to_so3(gt[..., :3, :3])
+    rot = torch.rad2deg(so3_log(r_gt.transpose(-1, -2) @ project_to_so3(pred[..., :3, :3])))
+    step = (r_gt.transpose(-1, -2) @ (pred[..., :3, 3] - gt[..., :3, 3])[..., None])[..., 0]
+    return rot, step
 
 
 def error_medians(t_err_m, r_err_deg) -> tuple[float, float]:
