@@ -449,6 +449,13 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
     return res
 
 
+def _corr(x, y) -> float | None:
+    """Pearson correlation of two arrays; None when either is constant."""
+    import numpy as np
+
+    return float(np.corrcoef(x, y)[0, 1]) if np.std(x) > 0 and np.std(y) > 0 else None
+
+
 def camera_axes(work: Path, truth: dict, runs: list[str]) -> dict:
     """Each evaluated run's test errors along the true camera's axes (x right, y down, z forward;
     :func:`dfnet.geometry.camera_frame_errors`): median absolute turn about and step along each axis, and the
@@ -472,8 +479,8 @@ def camera_axes(work: Path, truth: dict, runs: list[str]) -> dict:
             out[run] = {
                 "turn_deg": np.median(np.abs(turn), axis=0).tolist(),
                 "step_m": np.median(np.abs(step), axis=0).tolist(),
-                "corr_turn_y_step_x": float(np.corrcoef(turn[:, 1], step[:, 0])[0, 1]),
-                "corr_turn_x_step_y": float(np.corrcoef(turn[:, 0], step[:, 1])[0, 1]),
+                "corr_turn_y_step_x": _corr(turn[:, 1], step[:, 0]),
+                "corr_turn_x_step_y": _corr(turn[:, 0], step[:, 1]),
             }
     return out
 
@@ -741,8 +748,8 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
                 label.get(run, run),
                 " / ".join(f"{v:.2f}" for v in c["turn_deg"]),
                 " / ".join(f"{v:.3f}" for v in c["step_m"]),
-                f"{c['corr_turn_y_step_x']:+.2f}",
-                f"{c['corr_turn_x_step_y']:+.2f}",
+                _fmt(c["corr_turn_y_step_x"], "+.2f"),
+                _fmt(c["corr_turn_x_step_y"], "+.2f"),
             ]
             for run, c in res["camera_axes"].items()
         ]

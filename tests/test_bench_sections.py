@@ -117,6 +117,31 @@ def test_redkitchen_stage_refuses_to_run_before_what_it_needs(tmp_path, monkeypa
     assert ran == []
 
 
+def test_redkitchen_camera_axes_of_a_regressor_that_turns_with_its_sideways_error(tmp_path):
+    import numpy as np
+
+    from dfnet.evaluation.posefiles import PoseFile, write_poses
+
+    n, names = 40, [f"seq-02/frame-{i:06d}.color.jpg" for i in range(40)]
+    gt = np.tile(np.eye(3, 4), (n, 1, 1))
+    gt[:, :3, 3] = np.random.default_rng(0).normal(size=(n, 3))
+    side = np.linspace(-0.05, 0.05, n)  # metres along the camera's x axis
+    turn = np.radians(-20 * side)  # about its y axis, opposite in sign, 1 degree per 5 cm
+    pred = gt.copy()
+    pred[:, 0, 0] = pred[:, 2, 2] = np.cos(turn)
+    pred[:, 0, 2], pred[:, 2, 0] = np.sin(turn), -np.sin(turn)
+    pred[:, 0, 3] += side
+    (tmp_path / "dfnet-s0").mkdir()
+    write_poses(tmp_path / "dfnet-s0" / "predictions-test.txt", pred, names=names)
+    truth = {"test": PoseFile(tmp_path / "gt.txt", "12col", gt, tuple(names))}
+    axes = redkitchen.camera_axes(tmp_path, truth, ["dfnet-s0", "dm-paper-feature"])  # the second: not evaluated
+    assert list(axes) == ["dfnet-s0"]
+    c = axes["dfnet-s0"]
+    assert np.allclose(c["turn_deg"], [0, np.median(np.abs(np.degrees(turn))), 0], atol=1e-9)
+    assert np.allclose(c["step_m"], [np.median(np.abs(side)), 0, 0], atol=1e-9)
+    assert c["corr_turn_y_step_x"] == pytest.approx(-1.0) and c["corr_turn_x_step_y"] is None  # no vertical error
+
+
 def test_redkitchen_label_bounds_train_on_a_view_with_sequence3_as_training_split(tmp_path):
     data = tmp_path / "data"
     for seq in ("seq-01", "seq-02", "seq-03"):
