@@ -6,7 +6,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dfnet.geometry.se3 import so3_log
+from dfnet.geometry.se3 import rotation_vee, so3_log
 
 OPENGL_FROM_OPENCV = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
 """Axis change between OpenCV (right, down, forward) and OpenGL (right, up, backward); its own inverse."""
@@ -122,10 +122,7 @@ def rotation_angle_deg(r_a: Tensor, r_b: Tensor) -> Tensor:
     """Angle in degrees of ``r_a^T r_b`` for rotation matrices, robust near 0 and 180 degrees. (..., 3, 3) -> (...)."""
     rel = r_a.transpose(-1, -2) @ r_b
     cos = (rel.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2
-    skew = torch.stack(
-        [rel[..., 2, 1] - rel[..., 1, 2], rel[..., 0, 2] - rel[..., 2, 0], rel[..., 1, 0] - rel[..., 0, 1]], -1
-    )
-    sin = skew.norm(dim=-1) / 2
+    sin = rotation_vee(rel).norm(dim=-1) / 2
     return torch.rad2deg(torch.atan2(sin, cos))
 
 

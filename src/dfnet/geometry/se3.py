@@ -26,15 +26,21 @@ def so3_exp(omega: Tensor) -> Tensor:
     return eye + a * k + b * (k @ k)
 
 
+def rotation_vee(r: Tensor) -> Tensor:
+    """``r - r^T`` of a rotation matrix as a vector: its unit axis times twice the sine of its angle.
+    (..., 3, 3) -> (..., 3)."""
+    return torch.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
+
+
 def so3_log(r: Tensor) -> Tensor:
     """Axis-angle vector (radians) of a rotation matrix, the inverse of :func:`so3_exp` for angles below 180
     degrees. (..., 3, 3) -> (..., 3)."""
-    skew = torch.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0], r[..., 1, 0] - r[..., 0, 1]], -1)
-    sin = skew.norm(dim=-1, keepdim=True) / 2
+    vee = rotation_vee(r)
+    sin = vee.norm(dim=-1, keepdim=True) / 2
     cos = ((r.diagonal(dim1=-2, dim2=-1).sum(-1, keepdim=True) - 1) / 2).clamp(-1, 1)
     theta = torch.atan2(sin, cos)
-    scale = torch.where(sin < 1e-8, 0.5 + theta * theta / 12, theta / (2 * sin.clamp(min=1e-12)))
-    return skew * scale
+    scale = torch.where(theta < 1e-6, 0.5 + theta * theta / 12, theta / (2 * sin.clamp(min=1e-12)))
+    return vee * scale
 
 
 def se3_exp(xi: Tensor) -> Tensor:
