@@ -107,7 +107,7 @@ PRESETS: dict[str, NerfTrainConfig] = {
     # Real frames on a CPU: the synthetic preset's grid field at 60x80 with a step budget instead of a
     # wall-clock one (a shared CPU then changes nothing but the time it takes), plus the sparsity prior
     # (on 7-Scenes redkitchen +0.15 dB on the held-out sequence3, +0.2 dB on test). What it reached:
-    # docs/benchmarks.md, section redkitchen-camera.
+    # docs/benchmarks.md, section redkitchen-camera; why not 120x160: its "Measurements behind the defaults".
     "cpu": NerfTrainConfig(
         lr=2e-2,
         lr_final=2e-3,
