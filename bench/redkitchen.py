@@ -464,14 +464,11 @@ def camera_axes(work: Path, truth: dict, runs: list[str]) -> dict:
     import numpy as np
     import torch
 
-    from dfnet.evaluation.compare import match_pose_files
-    from dfnet.evaluation.posefiles import read_poses
     from dfnet.geometry import camera_frame_errors
 
     out = {}
     for run in runs:
-        if (pred := work / run / "predictions-test.txt").is_file():
-            m = match_pose_files(read_poses(pred), truth["test"])
+        if (m := _matched(work, truth, run, "test")) is not None:
             turn, step = (
                 v.numpy()
                 for v in camera_frame_errors(*map(torch.from_numpy, (m.pred_world_from_cam, m.gt_world_from_cam)))
@@ -485,14 +482,20 @@ def camera_axes(work: Path, truth: dict, runs: list[str]) -> dict:
     return out
 
 
-def _frame_errors(work: Path, truth: dict, run: str, split: str):
-    """Per-frame translation errors (m) of ``run``'s ``predictions-SPLIT.txt`` against ``truth[split]`` (the
-    split's ground-truth :class:`PoseFile`), in the split's order; None until the run is evaluated there."""
+def _matched(work: Path, truth: dict, run: str, split: str):
+    """``run``'s ``predictions-SPLIT.txt`` matched to ``truth[split]`` (the split's ground-truth
+    :class:`PoseFile`), as :class:`MatchedErrors` in the split's order; None until the run is evaluated there."""
     from dfnet.evaluation.compare import match_pose_files
     from dfnet.evaluation.posefiles import read_poses
 
     pred = work / run / f"predictions-{split}.txt"
-    return match_pose_files(read_poses(pred), truth[split]).t_err_m if pred.is_file() else None
+    return match_pose_files(read_poses(pred), truth[split]) if pred.is_file() else None
+
+
+def _frame_errors(work: Path, truth: dict, run: str, split: str):
+    """Per-frame translation errors (m) of :func:`_matched`; None until the run is evaluated there."""
+    m = _matched(work, truth, run, split)
+    return None if m is None else m.t_err_m
 
 
 def paired_median_gap(ea, eb, n: int = 2000) -> dict:
