@@ -43,6 +43,7 @@ from bench._report import (
 from bench.dm_curves import monotone_prefix, offset_losses, plot_curves
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
+from dfnet.data.splits import evenly_spread
 from dfnet.evaluation.metrics import summarize_errors
 from dfnet.geometry import error_medians, pose_errors
 from dfnet.localization.localize import RunLocalizer
@@ -139,7 +140,7 @@ def refine_gains(
     poses instead of the run's predictions: where each loss's minimum lies."""
     loc = RunLocalizer(run)
     frames = load_frames(load_scene(scene, normalization=loc.normalization), "test", loc.hw).to(loc.device)
-    idx = torch.linspace(0, len(frames) - 1, min(n_frames, len(frames))).round().long()
+    idx = evenly_spread(len(frames), n_frames)
     images, gt = frames.images[idx], frames.world_from_cam_apr[idx]
     k, hist = frames.intrinsics[idx], frames.histograms[idx]
     init = gt if from_truth else loc.predict_apr(images)

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from dfnet.data.images import luma_histogram
+from dfnet.data.splits import evenly_spread
 from dfnet.geometry import compose, se3_exp
 from dfnet.localization.matching import (
     extract_features,
@@ -42,7 +43,7 @@ def _directions(n: int, g: torch.Generator) -> torch.Tensor:
 def offset_losses(model, renderer, frames, n_frames: int, n_dirs: int, render_scale: float, seed: int = 0) -> dict:
     """Mean (over frames and directions) of each loss at each offset, per exposure condition."""
     g = torch.Generator().manual_seed(seed)
-    idx = torch.linspace(0, len(frames) - 1, n_frames).round().long()
+    idx = evenly_spread(len(frames), n_frames)
     images, gt = frames.images[idx], frames.world_from_cam_apr[idx]
     k, hw = frames.intrinsics[idx], frames.hw
     out: dict = {"trans_m": list(TRANS_M), "rot_deg": list(ROT_DEG), "n_frames": n_frames, "n_dirs": n_dirs}

@@ -33,6 +33,7 @@ from bench._report import ROOT, machine, write_section
 from dfnet.config import preset
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
+from dfnet.data.splits import evenly_spread
 from dfnet.evaluation.nerf import evaluate_nerf, psnr, render_frames
 from dfnet.geometry import compose, pivot_update, pose_errors, se3_exp
 from dfnet.models.nerfh import load_nerf
@@ -114,7 +115,7 @@ def pose_recovery(
     renderer = load_nerf(run)
     renderer.transient_at_test = not static
     g = torch.Generator().manual_seed(seed)
-    idx = torch.linspace(0, len(test) - 1, n).round().long().tolist()
+    idx = evenly_spread(len(test), n)
     f = subset(test, idx)
     axis = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     tdir = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
@@ -216,7 +217,7 @@ def main() -> None:
         (
             "mlp",
             preset(PRESETS, "synthetic", field="mlp"),
-            subset(test, torch.linspace(0, len(test) - 1, a.mlp_test_frames).long().tolist()),
+            subset(test, evenly_spread(len(test), a.mlp_test_frames)),
         ),
     ]:
         run = a.work / f"field-{name}"

@@ -37,6 +37,7 @@ from bench._report import (
 )
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.loading import load_scene
+from dfnet.data.splits import evenly_spread
 from dfnet.geometry import error_medians, pose12_from_matrix, pose_errors
 from dfnet.localization.localize import RunLocalizer
 from dfnet.localization.refine import refine_config_for_run
@@ -112,7 +113,7 @@ def fit_few(
     cfg = FinetuneConfig(lr=lr, render_scale=loc.refine_config.matching.render_scale)
     extractor, model, params = trainable_models(loc.run, cfg, "cpu")
     mc = matching_config(cfg)
-    sub = torch.linspace(0, len(frames) - 1, n).round().long()
+    sub = torch.tensor(evenly_spread(len(frames), n))
     opt = torch.optim.Adam(params, lr=lr)
     g = torch.Generator().manual_seed(seed)
 
@@ -127,7 +128,9 @@ def fit_few(
 
     curve = [record(0)]
     for step in range(1, steps + 1):
-        finetune_step(model, extractor, loc.renderer, frames, sub[torch.randint(n, (1,), generator=g)], mc, opt, params)
+        finetune_step(
+            model, extractor, loc.renderer, frames, sub[torch.randint(len(sub), (1,), generator=g)], mc, opt, params
+        )
         if step % every == 0:
             curve.append(record(step))
     return curve

@@ -30,6 +30,7 @@ from bench.dm import REFINE_BY_MATCHING
 from dfnet.atomic import atomic_write_json
 from dfnet.data.frames import load_frames
 from dfnet.data.loading import load_scene
+from dfnet.data.splits import evenly_spread
 from dfnet.geometry import error_medians, pose_errors
 from dfnet.localization.localize import RunLocalizer
 from dfnet.localization.refine import refine_config_for_run
@@ -53,7 +54,7 @@ def main(argv: list[str] | None = None) -> None:
     loc = RunLocalizer(a.run, nerf_run=a.nerf)
     scene = load_scene(loc.info.data, normalization=loc.normalization)
     at_input = load_frames(scene, a.split, loc.hw)
-    idx = torch.linspace(0, len(at_input) - 1, min(a.frames, len(at_input))).round().long()
+    idx = evenly_spread(len(at_input), a.frames)
     gt = at_input.world_from_cam_apr[idx]
     starts = {"truth": gt, "pred": loc.predict_apr(at_input.images[idx])}
     sizes = [tuple(map(int, s.split("x"))) for s in a.size] if a.size else [tuple(loc.hw)]

@@ -6,7 +6,7 @@ import pytest
 from dfnet.data.loading import load_scene, require_split
 from dfnet.data.normalization import Normalization
 from dfnet.data.scene import Scene
-from dfnet.data.splits import SPLIT_RULES, apply_split_rule, hold_out_every
+from dfnet.data.splits import SPLIT_RULES, apply_split_rule, evenly_spread, hold_out_every
 from dfnet.errors import ConfigError, DataError
 from tests.data._fixtures import write_7scenes, write_colmap, write_llff
 
@@ -63,3 +63,16 @@ def test_unknown_rule_lists_the_rules(tmp_path):
     with pytest.raises(ConfigError, match="files, even-odd, llff"):
         apply_split_rule(load_scene(tmp_path), "every-3")
     assert SPLIT_RULES == ("files", "even-odd", "llff")
+
+
+def test_evenly_spread_includes_both_ends_rounds_exactly_and_caps_at_n():
+    assert evenly_spread(200, 20)[:3] == [0, 10, 21] and evenly_spread(200, 20)[-1] == 199
+    # 9 / 4 = 2.25, 4.5 and 6.75: the exact half goes to the even 4, wherever float error would put it
+    assert evenly_spread(10, 5) == [0, 2, 4, 7, 9]
+    assert evenly_spread(3, 8) == [0, 1, 2]
+    assert evenly_spread(7, 1) == [0] and evenly_spread(0, 4) == []
+    for n, k in ((100, 20), (700, 20), (80, 8), (26, 23)):
+        picks = evenly_spread(n, k)
+        assert len(picks) == k and picks == sorted(set(picks))
+        # within half a step of the ideal positions
+        assert np.allclose(picks, np.linspace(0, n - 1, k), atol=0.5)

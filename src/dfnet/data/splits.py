@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
+from fractions import Fraction
 from typing import Literal
 
 import numpy as np
@@ -44,6 +45,15 @@ def hold_out_every(scene: Scene, n: int) -> Scene:
     held = np.zeros(len(order), dtype=bool)
     held[::n] = True
     return _with_splits(scene, order[~held], order[held])
+
+
+def evenly_spread(n: int, k: int) -> list[int]:
+    """``min(k, n)`` positions of ``range(n)``, evenly spread with the first and the last included: the i-th is
+    ``i (n - 1) / (k - 1)`` rounded half to even, computed exactly, so that no float error moves a pick."""
+    k = min(k, n)
+    if k <= 1:
+        return [0] * max(k, 0)
+    return [round(Fraction(i * (n - 1), k - 1)) for i in range(k)]
 
 
 def apply_split_rule(scene: Scene, rule: SplitRule) -> Scene:

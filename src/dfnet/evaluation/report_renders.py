@@ -16,6 +16,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from dfnet.data.splits import apply_split_rule, evenly_spread
 from dfnet.evaluation.plots import plot_loss_vs_offset, plot_rvs_poses
 from dfnet.evaluation.plots_images import plot_feature_maps, plot_render_strip, plot_rvs_samples
 
@@ -66,14 +67,8 @@ def _frames(run, split: str, hw, short_side: int):
     scene = load_scene(data, normalization=norm, skip_missing=True)
     rule = run.run.split_rule
     if rule and rule != "files":
-        from dfnet.data.splits import apply_split_rule
-
         scene = apply_split_rule(scene, rule)
     return load_frames(scene, split, hw or short_side)
-
-
-def _evenly(n: int, k: int) -> list[int]:
-    return sorted({int(round(x)) for x in np.linspace(0, n - 1, min(k, n))})
 
 
 def render_figures(rep, runs: RenderRuns, split: str, figs: Path, config: RenderFigureConfig = RenderFigureConfig()):
@@ -126,7 +121,7 @@ def _short(name: str) -> str:
 
 def _strip(rep, nerf, nerf_w, renderer, split, figs, config, device) -> None:
     f = _frames(nerf, split, nerf.run.input_hw, config.short_side)
-    idx = _evenly(len(f), config.strip_frames)
+    idx = evenly_spread(len(f), config.strip_frames)
     hist = f.histograms
     # "another frame's histogram": the frame of the split whose histogram differs most (L1)
     other = [int(torch.argmax((hist - hist[i]).abs().sum(1))) for i in idx]
@@ -170,7 +165,7 @@ def _rvs(rep, nerf, dfnet, renderer, figs, config, device) -> None:
     virtual = perturb_poses(
         f.world_from_cam_apr.double(), trans_max=trans, rot_max_deg=rot, d_max=d_max, generator=gen
     ).to(f.world_from_cam_apr.dtype)
-    idx = _evenly(len(f), config.rvs_samples)
+    idx = evenly_spread(len(f), config.rvs_samples)
     imgs = _render(renderer, virtual[idx], f.intrinsics[idx], f.hw, f.histograms[idx], device)
     t, r = pose_errors(virtual[idx], f.world_from_cam_apr[idx])
     titles = [f"{_short(f.names[i])}: +{float(a):.2f} m, {float(b):.1f}°" for i, a, b in zip(idx, t, r, strict=True)]
@@ -193,7 +188,7 @@ def _features(rep, nerf, dfnet, finetune, renderer, split, figs, config, device)
 
     model = load_dfnet(dfnet.path, device).eval()
     f = _frames(dfnet, split, dfnet.run.input_hw, config.short_side)
-    i = _evenly(len(f), 1)[0]
+    i = evenly_spread(len(f), 1)[0]
     real = f.images[i : i + 1]
     rendered = _render(
         renderer, f.world_from_cam_apr[i : i + 1], f.intrinsics[i : i + 1], f.hw, f.histograms[i : i + 1], device
@@ -247,7 +242,7 @@ def _loss_curve(rep, model, renderer, f, mc, figs, config, device, rvs) -> None:
     offsets = {"t": np.linspace(-t_max, t_max, k), "r": np.linspace(-r_max, r_max, k)}
     photo = MatchingConfig(matching="photometric", render_scale=mc.render_scale)
     curves = {kind: {"feature loss L_dm": np.zeros(k), "photometric (RGB MSE)": np.zeros(k)} for kind in offsets}
-    frames = _evenly(len(f), config.curve_frames)
+    frames = evenly_spread(len(f), config.curve_frames)
     for i in frames:
         for kind, off in offsets.items():
             poses = _offset_poses(f.world_from_cam_apr[i], kind, off)

@@ -16,6 +16,7 @@ import numpy as np
 from dfnet.data.frames import Frames, load_frames
 from dfnet.data.normalization import Normalization
 from dfnet.data.scene import Scene
+from dfnet.data.splits import apply_split_rule, evenly_spread
 from dfnet.errors import ConfigError, DataError
 
 EVAL_SPLIT = "test"
@@ -82,7 +83,7 @@ def holdout_positions(n: int, every: int, cap: int) -> np.ndarray:
     0: all ``n`` (then nothing is held out and these are the trained frames that selection scores)."""
     pos = np.arange(0, n, every or 1)
     if len(pos) > cap:
-        pos = pos[np.linspace(0, len(pos) - 1, cap).round().astype(int)]
+        pos = pos[evenly_spread(len(pos), cap)]
     return pos
 
 
@@ -112,7 +113,6 @@ def resolve_unlabeled(
     ``split_rule`` (:func:`dfnet.data.splits.apply_split_rule`; None: its split files).
     """
     from dfnet.data.loading import load_scene
-    from dfnet.data.splits import apply_split_rule
 
     path, split = parse_data_split(unlabeled)
     scene = apply_split_rule(load_scene(path, normalization=normalization), split_rule or "files")
