@@ -46,7 +46,7 @@ def offset_losses(model, renderer, frames, n_frames: int, n_dirs: int, render_sc
     idx = evenly_spread(len(frames), n_frames)
     images, gt = frames.images[idx], frames.world_from_cam_apr[idx]
     k, hw = frames.intrinsics[idx], frames.hw
-    out: dict = {"trans_m": list(TRANS_M), "rot_deg": list(ROT_DEG), "n_frames": n_frames, "n_dirs": n_dirs}
+    out: dict = {"trans_m": list(TRANS_M), "rot_deg": list(ROT_DEG), "n_frames": len(idx), "n_dirs": n_dirs}
     for ename, (gain, gamma) in EXPOSURES.items():
         query = alter_exposure(images, gain, gamma)
         hist = luma_histogram(query)

@@ -116,7 +116,7 @@ def pose_recovery(
     renderer.transient_at_test = not static
     g = torch.Generator().manual_seed(seed)
     idx = evenly_spread(len(test), n)
-    f = subset(test, idx)
+    f, n = subset(test, idx), len(idx)
     axis = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     tdir = torch.nn.functional.normalize(torch.randn(n, 3, generator=g), dim=-1)
     delta = se3_exp(torch.cat([axis * math.radians(5.0), torch.zeros(n, 3)], -1))

@@ -11,7 +11,7 @@ at the compared size (render scale 1). A size other than the run's input size lo
 that size, so the comparison is finer than DFNet's input; the starting predictions are always made at the
 input size. ``--start truth`` starts at the true poses: where the loss's minimum lies. ``--nerf`` swaps in
 another NeRF-H run. Each row (median errors before and after, the loss, CPU seconds per image) is appended
-to ``--out`` as soon as it is done; the findings of section ``redkitchen-half-steps`` in
+to the ``rows`` of ``--out`` as soon as it is done; the findings of section ``redkitchen-half-steps`` in
 docs/benchmarks.md quote them.
 """
 
@@ -58,14 +58,14 @@ def main(argv: list[str] | None = None) -> None:
     gt = at_input.world_from_cam_apr[idx]
     starts = {"truth": gt, "pred": loc.predict_apr(at_input.images[idx])}
     sizes = [tuple(map(int, s.split("x"))) for s in a.size] if a.size else [tuple(loc.hw)]
-    rows = json.loads(a.out.read_text()) if a.out.is_file() else []
+    doc = json.loads(a.out.read_text()) if a.out.is_file() else {"rows": []}
     for hw in sizes:
         frames = at_input if hw == tuple(loc.hw) else load_frames(scene, a.split, hw)
+        images, k, hist = frames.images[idx], frames.intrinsics[idx], frames.histograms[idx]
         for start, matching, schedule in itertools.product(a.start, a.matching, a.schedule):
             own = refine_config_for_run(loc.info, matching, 1.0).matching
             loc.refine_config = dataclasses.replace(REFINE_BY_MATCHING[matching], matching=own, lr_schedule=schedule)
             t0 = time.process_time()
-            images, k, hist = frames.images[idx], frames.intrinsics[idx], frames.histograms[idx]
             res = loc.refine(images, starts[start], k, hist, STEPS)
             row = {
                 "run": str(a.run),
@@ -83,8 +83,8 @@ def main(argv: list[str] | None = None) -> None:
                 "cpu_s_per_image": round((time.process_time() - t0) / len(idx), 1),
             }
             print(row, flush=True)
-            rows.append(row)
-            atomic_write_json(a.out, rows)
+            doc["rows"].append(row)
+            atomic_write_json(a.out, doc)
 
 
 if __name__ == "__main__":
