@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -35,6 +34,7 @@ from dfnet.localization.matching import (
     render_for_matching,
 )
 from dfnet.runs import DfnetRun, FinetuneRun
+from dfnet.schedules import half_cosine
 
 log = logging.getLogger(__name__)
 
@@ -170,7 +170,7 @@ def refine_poses(
             _set_grad(trans, g_trans)
             if config.lr_schedule == "cosine":
                 for group, lr in zip(opt.param_groups, (config.lr_rot, config.lr_trans), strict=True):
-                    group["lr"] = lr * 0.5 * (1.0 + math.cos(math.pi * step / steps))
+                    group["lr"] = lr * half_cosine(step / steps)
             opt.step()
         log.debug("refined %d poses over %d steps: loss %.4f -> %.4f", b, steps, initial.mean(), best_loss.mean())
     finally:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ from dfnet.errors import ConfigError
 from dfnet.geometry import perturb_poses
 from dfnet.models.dfnet import build_dfnet, model_payload
 from dfnet.runs import DfnetRun, load_run, write_run
+from dfnet.schedules import half_cosine
 from dfnet.training.dfnet_config import PRESETS, DfnetConfig
 from dfnet.training.dfnet_step import LoopState, TrainData, train_step, validate
 from dfnet.training.dfnet_views import carve_validation, render_views
@@ -244,9 +244,8 @@ def _start_epoch(t: DfnetTraining, loop: Loop) -> None:
 
 def _cosine_lr(t: DfnetTraining, spent: float) -> None:
     """The 'cosine' schedule's rate once ``spent`` (0 to 1) of the budget is used."""
-    final = t.cfg.lr_final
     for g in t.opt.param_groups:
-        g["lr"] = t.cfg.lr * (final + (1 - final) * 0.5 * (1 + math.cos(math.pi * spent)))
+        g["lr"] = t.cfg.lr * half_cosine(spent, t.cfg.lr_final)
 
 
 def _batches(t: DfnetTraining, loop: Loop) -> tuple[dict[str, float], int, bool]:

@@ -1,0 +1,10 @@
+"""Learning-rate schedules that training and refinement share."""
+
+from __future__ import annotations
+
+import math
+
+
+def half_cosine(spent: float, final: float = 0.0) -> float:
+    """Factor of a rate that falls along half a cosine from 1 (``spent`` 0) to ``final`` (``spent`` 1)."""
+    return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * spent))
