@@ -43,6 +43,12 @@ def test_demo_keeps_its_own_finetune_settings():
     assert FINETUNE_PRESETS["demo"].budget_clock == "wall" and FINETUNE_PRESETS["demo"].minutes == 1.5
 
 
+def test_cpu_finetune_matches_the_middle_level_too_and_the_paper_the_finest_alone():
+    # sequence3 of redkitchen (docs/benchmarks.md, "Measurements behind the defaults"); paper table 6(a)
+    assert FINETUNE_PRESETS["cpu"].levels == (0, 1)
+    assert FINETUNE_PRESETS["paper"].levels == FINETUNE_PRESETS["demo"].levels == (0,)
+
+
 def test_paper_presets_stay_exact():
     assert DFNET_PRESETS["7scenes"] == DfnetConfig()
     assert DFNET_PRESETS["7scenes"].arch == DFNetArch() and DFNET_PRESETS["7scenes"].frozen_layers == 0

@@ -68,10 +68,12 @@ class FinetuneConfig(Config):
 
 # Every preset keeps the paper's learning rate, 1e-5: on the synthetic scene higher rates lowered the held-out
 # matching loss but raised the pose errors or diverged (docs/benchmarks.md, "Measurements behind the defaults").
+# 'cpu' matches levels 0 and 1: at its 60x80 input and quarter-width trunk, adding the middle level brought
+# DFNet_dm closer on redkitchen's sequence3 (same section of docs/benchmarks.md).
 PRESETS: dict[str, FinetuneConfig] = {
     "paper": FinetuneConfig(epochs=2001, patience=200, holdout_every=10, max_holdout=64),
     "demo": FinetuneConfig(minutes=1.5, select_every=20),
-    "cpu": FinetuneConfig(minutes=1.0, budget_clock="process", select_every=20),
+    "cpu": FinetuneConfig(minutes=1.0, budget_clock="process", select_every=20, levels=(0, 1)),
     "quick": FinetuneConfig(minutes=0.25, max_holdout=4),
 }
 """Named settings: 'paper' (the official schedule), 'demo' (the synthetic-scene demo, wall-clock budget),
