@@ -14,7 +14,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 # Lowest first. A module may import its own layer or a lower one. The key is a module or package prefix;
 # the longest matching prefix decides a module's layer.
 LAYERS: dict[str, int] = {
-    "dfnet": 0,  # the package itself and the base modules: atomic, checkpoint, errors, device, config
+    "dfnet": 0,  # the package itself and the base modules: atomic, checkpoint, errors, device, config, schedules
     "dfnet.geometry": 1,
     "dfnet.data": 2,
     "dfnet.rendering": 3,
@@ -27,7 +27,15 @@ LAYERS: dict[str, int] = {
     "dfnet.cli": 10,
     "dfnet.__main__": 10,
 }
-BASE_MODULES = {"dfnet", "dfnet.atomic", "dfnet.checkpoint", "dfnet.errors", "dfnet.device", "dfnet.config"}
+BASE_MODULES = {
+    "dfnet",
+    "dfnet.atomic",
+    "dfnet.checkpoint",
+    "dfnet.errors",
+    "dfnet.device",
+    "dfnet.config",
+    "dfnet.schedules",
+}
 
 
 def find_modules(src: Path, package: str) -> dict[str, Path]:
