@@ -194,3 +194,23 @@ def test_process_clock_budget_ignores_time_spent_waiting(runs, tmp_path, monkeyp
         finetune(dfnet_run, nerf_run, data, tmp_path / clock, cfg)
         steps[clock] = json.loads((tmp_path / clock / "metrics.json").read_text())["steps"]
     assert steps["wall"] <= 3 and steps["process"] == 6  # 2 epochs of 3 frames
+
+
+def test_cosine_schedule_lowers_the_rate_along_the_epoch_budget(runs, tmp_path, monkeypatch):
+    import dfnet.training.finetune as ft
+
+    data, dfnet_run, nerf_run = runs
+    seen, real_step = [], ft.finetune_step
+
+    def spy(model, extractor, renderer, frames, idx, mc, opt, *a, **k):
+        seen.append(opt.param_groups[0]["lr"])
+        return real_step(model, extractor, renderer, frames, idx, mc, opt, *a, **k)
+
+    monkeypatch.setattr(ft, "finetune_step", spy)
+    cfg = dataclasses.replace(PRESETS["quick"], minutes=None, epochs=2, lr=1e-4)
+    finetune(dfnet_run, nerf_run, data, tmp_path / "cos", dataclasses.replace(cfg, lr_schedule="cosine"))
+    n = len(seen)  # 2 epochs of 3 frames; step k runs at k / n of the budget
+    assert n == 6 and np.allclose(seen, [1e-4 * 0.5 * (1 + np.cos(np.pi * k / n)) for k in range(n)])
+    seen.clear()
+    finetune(dfnet_run, nerf_run, data, tmp_path / "const", cfg)
+    assert seen == [1e-4] * 6

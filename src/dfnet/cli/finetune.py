@@ -46,6 +46,11 @@ class FinetuneOptions:
         choices=Choices(f"{_CFG}.split_rule"),
     )
     lr: float | None = arg(None, help="Adam learning rate of the pose regressor")
+    lr_schedule: str | None = arg(
+        None,
+        help="learning-rate schedule: constant (the paper's) or cosine (to 0 as the budget is spent)",
+        choices=Choices(f"{_CFG}.lr_schedule"),
+    )
     holdout_every: int | None = arg(
         None,
         help="hold out every k-th unlabeled frame for checkpoint selection (0: none; selection then scores "
@@ -81,6 +86,7 @@ def run_finetune(o: FinetuneOptions) -> int:
         "protocol",
         "split_rule",
         "lr",
+        "lr_schedule",
         "holdout_every",
         "seed",
         "budget_clock",

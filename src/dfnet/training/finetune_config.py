@@ -41,6 +41,9 @@ class FinetuneConfig(Config):
     """Subsampling of the test split under 'paper' (None: 5, or 2 for Cambridge)."""
     lr: float = 1e-5
     """Adam learning rate of F (paper: 1e-5)."""
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    """'constant' (the paper's: no scheduler) or 'cosine': from ``lr`` along half a cosine to 0 as the budget
+    (epochs or minutes, whichever is further along) is spent."""
     batch_size: int = 1
     """Unlabeled images per step (paper: 1)."""
     epochs: int | None = None
@@ -89,6 +92,7 @@ RESUME_FIXED = (
     "protocol",
     "paper_skip",
     "lr",
+    "lr_schedule",
     "batch_size",
     "holdout_every",
     "max_holdout",
