@@ -214,3 +214,8 @@ def test_cosine_schedule_lowers_the_rate_along_the_epoch_budget(runs, tmp_path, 
     seen.clear()
     finetune(dfnet_run, nerf_run, data, tmp_path / "const", cfg)
     assert seen == [1e-4] * 6
+    seen.clear()  # batches of 2 over 3 frames start at frames 0 and 2 of each epoch, the last one short
+    pairs = dataclasses.replace(cfg, lr_schedule="cosine", batch_size=2)
+    finetune(dfnet_run, nerf_run, data, tmp_path / "cos2", pairs)
+    spent = [0, 1 / 3, 1 / 2, 5 / 6]
+    assert np.allclose(seen, [1e-4 * 0.5 * (1 + np.cos(np.pi * f)) for f in spent])

@@ -365,7 +365,7 @@ def _train_step(t: Finetuning, loop: Loop, idx: Tensor) -> bool:
     """One step on frames ``idx`` (skipped when non-finite), selection and checkpoint; True when training ends."""
     st = t.state
     if t.config.lr_schedule == "cosine":
-        done = st.epoch + (st.pos - len(idx)) / len(t.frames)  # before this batch
+        done = st.epoch + (st.pos - t.config.batch_size) / len(t.frames)  # where this batch starts
         spent = loop.budget.spent(st.step, done, loop.elapsed)
         for g in t.opt.param_groups:
             g["lr"] = t.config.lr * half_cosine(spent)

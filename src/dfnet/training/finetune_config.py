@@ -72,7 +72,7 @@ class FinetuneConfig(Config):
 # Every preset keeps the paper's learning rate, 1e-5: on the synthetic scene higher rates lowered the held-out
 # matching loss but raised the pose errors or diverged (docs/benchmarks.md, "Measurements behind the defaults").
 # 'cpu' matches levels 0 and 1: at its 60x80 input and quarter-width trunk, adding the middle level brought
-# DFNet_dm closer on redkitchen's sequence3 (same section of docs/benchmarks.md).
+# DFNet_dm closer on redkitchen's sequence3 (the same "Measurements behind the defaults").
 PRESETS: dict[str, FinetuneConfig] = {
     "paper": FinetuneConfig(epochs=2001, patience=200, holdout_every=10, max_holdout=64),
     "demo": FinetuneConfig(minutes=1.5, select_every=20),
