@@ -1,4 +1,4 @@
-"""Learning-rate schedules that training and refinement share."""
+"""Learning-rate schedules that training and refinement share, and the one way a stage sets its rate."""
 
 from __future__ import annotations
 
@@ -8,3 +8,9 @@ import math
 def half_cosine(spent: float, final: float = 0.0) -> float:
     """Factor of a rate that falls along half a cosine from 1 (``spent`` 0) to ``final`` (``spent`` 1)."""
     return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * spent))
+
+
+def set_lr(optimizer, lr: float) -> None:
+    """Give every parameter group of ``optimizer`` the rate ``lr``."""
+    for group in optimizer.param_groups:
+        group["lr"] = lr

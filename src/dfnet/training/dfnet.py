@@ -32,7 +32,7 @@ from dfnet.errors import ConfigError
 from dfnet.geometry import perturb_poses
 from dfnet.models.dfnet import build_dfnet, model_payload
 from dfnet.runs import DfnetRun, load_run, write_run
-from dfnet.schedules import half_cosine
+from dfnet.schedules import half_cosine, set_lr
 from dfnet.training.dfnet_config import PRESETS, DfnetConfig
 from dfnet.training.dfnet_step import LoopState, TrainData, train_step, validate
 from dfnet.training.dfnet_views import carve_validation, render_views
@@ -242,12 +242,6 @@ def _start_epoch(t: DfnetTraining, loop: Loop) -> None:
     loop.bar.set_description("training")
 
 
-def _cosine_lr(t: DfnetTraining, spent: float) -> None:
-    """The 'cosine' schedule's rate once ``spent`` (0 to 1) of the budget is used."""
-    for g in t.opt.param_groups:
-        g["lr"] = t.cfg.lr * half_cosine(spent, t.cfg.lr_final)
-
-
 def _batches(t: DfnetTraining, loop: Loop) -> tuple[dict[str, float], int, bool]:
     """The rest of the epoch's batches, until the epoch ends, a stop signal or the time budget.
     Returns the summed loss terms, the number of batches done and whether the time ran out."""
@@ -255,7 +249,7 @@ def _batches(t: DfnetTraining, loop: Loop) -> tuple[dict[str, float], int, bool]
     for b in range(st.batch, t.n_batches):
         idx = st.perm[b * bsz : (b + 1) * bsz].to(t.ctx.device)
         if t.cfg.lr_schedule == "cosine":
-            _cosine_lr(t, loop.budget.spent(st.steps, st.epoch + b / t.n_batches, loop.elapsed))
+            set_lr(t.opt, t.cfg.lr * half_cosine(loop.spent(st.steps, st.epoch + b / t.n_batches), t.cfg.lr_final))
         for k, v in train_step(t.model, t.opt, t.data, idx, t.cfg, t.ctx, st.steps).items():
             sums[k] = sums.get(k, 0.0) + v
         st.steps += 1

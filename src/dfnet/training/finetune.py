@@ -42,7 +42,7 @@ from dfnet.geometry import matrix_from_pose12
 from dfnet.localization.matching import MatchingConfig, check_render_scale, matching_loss, render_for_matching
 from dfnet.localization.refine import orthonormal_pose
 from dfnet.runs import DfnetRun, FinetuneRun, load_run, write_run
-from dfnet.schedules import half_cosine
+from dfnet.schedules import half_cosine, set_lr
 from dfnet.training.distributed import DistContext, all_reduce_sum, barrier, init_distributed
 from dfnet.training.finetune_config import PRESETS, FinetuneConfig, matching_config, resume_changes
 from dfnet.training.loop import Budget, Loop, start_run
@@ -366,9 +366,7 @@ def _train_step(t: Finetuning, loop: Loop, idx: Tensor) -> bool:
     st = t.state
     if t.config.lr_schedule == "cosine":
         done = st.epoch + (st.pos - t.config.batch_size) / len(t.frames)  # where this batch starts
-        spent = loop.budget.spent(st.step, done, loop.elapsed)
-        for g in t.opt.param_groups:
-            g["lr"] = t.config.lr * half_cosine(spent)
+        set_lr(t.opt, t.config.lr * half_cosine(loop.spent(st.step, done)))
     loss = finetune_step(t.model, t.extractor, t.renderer, t.frames, idx, t.mc, t.opt, t.params, t.ctx)
     st.elapsed = loop.tick(st.step, st.epoch + st.pos / len(t.frames))
     if loss is None:

@@ -287,6 +287,10 @@ class Loop:
         self.bar.update(steps, epochs, elapsed)
         return elapsed
 
+    def spent(self, steps: int = 0, epochs: float = 0) -> float:
+        """How much of the budget is used at ``steps`` and ``epochs`` and the time trained (0 to 1)."""
+        return self.budget.spent(steps, epochs, self.elapsed)
+
     def out_of_time(self) -> bool:
         """The time budget is spent (at the last :meth:`tick` or :meth:`clock`)."""
         seconds = self.budget.seconds

@@ -33,6 +33,7 @@ from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import camera_rays, pixel_grid
 from dfnet.models.nerfh.renderer import build_field
 from dfnet.runs import NerfRun, load_run, write_run
+from dfnet.schedules import set_lr
 from dfnet.training.distributed import DistContext, all_reduce_sum, average_gradients, barrier, init_distributed
 from dfnet.training.loop import Budget, Loop, rng_state, set_rng_state, start_run
 from dfnet.training.nerf_bounds import scene_box
@@ -245,8 +246,7 @@ def _setup(data, run: Path, config: NerfTrainConfig, ckpt: dict | None, ctx: Dis
 def _step(t: NerfTraining, progress: float) -> dict[str, Tensor]:
     """One Adam step on a fresh ray batch; raises :class:`TrainingDiverged` (on every rank) for a non-finite loss."""
     c, st, ctx = t.config, t.state, t.ctx
-    for group in t.opt.param_groups:
-        group["lr"] = _lr(c, st.step, progress, t.n_images)
+    set_lr(t.opt, _lr(c, st.step, progress, t.n_images))
     idx = _draw(t.rays, c, t.n_pixels, t.gen)
     loss, terms = _render_loss(t.field, t.rays, idx, t.norm, st.step, c, t.gen, ctx)
     loss_all = all_reduce_sum(loss.detach(), ctx) / ctx.world_size  # every rank sees the same mean loss
