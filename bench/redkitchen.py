@@ -3,7 +3,7 @@
 Rows: NeRF-H test PSNR / SSIM for histogram, frame and no appearance conditioning; the nearest-camera
 oracle, the retrieval baseline, the PoseNet-style baseline and DFNet at an equal CPU budget; DFNet_dm under
 the paper protocol (every 5th test frame unlabeled, all test frames evaluated) and the clean protocol
-(sequence3), feature and photometric (the paper protocol also from every DFNet seed with ``--dm-seeds``);
+(sequence3), feature and photometric (from every DFNet seed of ``--dm-seeds`` and ``--clean-seeds``);
 test-time refinement (feature and photometric) with ms per image.
 
 Every stage is a ``dfnet`` command run as a child process with one torch thread (``OMP_NUM_THREADS=1``);
@@ -215,9 +215,10 @@ def stages(a: argparse.Namespace) -> list[Stage]:
     return out + _clean_stages(a)
 
 
-def dm_seeds(a: argparse.Namespace) -> list[int]:
-    """The DFNet seeds that paper-protocol DFNet_dm runs start from (``--dm-seeds``; default the first seed)."""
-    return a.dm_seeds or a.seeds[:1]
+def dm_seeds(a: argparse.Namespace, protocol: str = "paper") -> list[int]:
+    """The DFNet seeds that DFNet_dm runs of ``protocol`` start from (``--dm-seeds`` for the paper protocol,
+    ``--clean-seeds`` for the clean one; default the first seed)."""
+    return (a.dm_seeds if protocol == "paper" else a.clean_seeds) or a.seeds[:1]
 
 
 def dm_name(a: argparse.Namespace, protocol: str, matching: str, seed: int) -> str:
@@ -226,9 +227,9 @@ def dm_name(a: argparse.Namespace, protocol: str, matching: str, seed: int) -> s
 
 
 def dm_runs(a: argparse.Namespace) -> list[tuple[str, str, str, int]]:
-    """Every DFNet_dm run as (name, protocol, matching, DFNet seed): the paper protocol from each of
-    :func:`dm_seeds`, the clean protocol from the first seed."""
-    starts = [("paper", s) for s in dm_seeds(a)] + [("clean", a.seeds[0])]
+    """Every DFNet_dm run as (name, protocol, matching, DFNet seed), each protocol from each of its
+    :func:`dm_seeds`."""
+    starts = [(p, s) for p in ("paper", "clean") for s in dm_seeds(a, p)]
     return [(dm_name(a, p, m, s), p, m, s) for p, s in starts for m in ("feature", "photometric")]
 
 
@@ -630,7 +631,7 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         else ""
     )
     schedule = f" with `--lr-schedule {a.lr_schedule}`" if a.lr_schedule else ""
-    more = ", the `-sN` rows from `dfnet-sN`" if len(dm_seeds(a)) > 1 else ""
+    more = ", the `-sN` rows from `dfnet-sN`" if max(len(dm_seeds(a, p)) for p in ("paper", "clean")) > 1 else ""
     held = (
         f"; the paper-protocol runs with `--holdout-every {a.paper_holdout_every}`"
         + (" (every unlabeled frame trained on; selection scores trained ones)" if a.paper_holdout_every == 0 else "")
@@ -853,8 +854,7 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
                     f"- DFNet_dm {protocol} ({m}) <= {bound}x DFNet: {ft:.2f}x / {fr:.2f}x, "
                     f"{_check(ft <= bound and fr <= bound)}."
                 )
-        if protocol == "paper":
-            out += _over_seeds(poses, a)
+        out += _over_seeds(poses, a, protocol, bound)
         f, ph = poses.get(f"dm-{protocol}-feature"), poses.get(f"dm-{protocol}-photometric")
         if f is not None and ph is not None:
             g = res.get("feature_vs_photometric", {}).get(protocol)
@@ -874,27 +874,27 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
     return out or ["- (no runs yet)"]
 
 
-def _over_seeds(poses: dict, a: argparse.Namespace) -> list[str]:
-    """Paper-protocol DFNet_dm against its DFNet, mean of the medians over ``--dm-seeds`` (when all ran)."""
-    seeds, out = dm_seeds(a), []
+def _over_seeds(poses: dict, a: argparse.Namespace, protocol: str = "paper", bound: float = 0.6) -> list[str]:
+    """DFNet_dm of ``protocol`` against its DFNet, mean of the medians over its :func:`dm_seeds` (when all ran)."""
+    seeds, out = dm_seeds(a, protocol), []
     if len(seeds) < 2 or any(f"dfnet-s{s}" not in poses for s in seeds):
         return out
     dfn = [poses[f"dfnet-s{s}"] for s in seeds]
     means = {}
     for m in ("feature", "photometric"):
-        runs = [poses.get(dm_name(a, "paper", m, s)) for s in seeds]
+        runs = [poses.get(dm_name(a, protocol, m, s)) for s in seeds]
         if all(runs):
             means[m] = _mean(runs, "median_t_m")
             ft, fr = (_mean(runs, k) / _mean(dfn, k) for k in ("median_t_m", "median_r_deg"))
             out.append(
-                f"- DFNet_dm paper ({m}) <= 0.6x DFNet, mean of the medians over seeds {seeds}: {ft:.2f}x / "
-                f"{fr:.2f}x, {_check(ft <= 0.6 and fr <= 0.6)}."
+                f"- DFNet_dm {protocol} ({m}) <= {bound}x DFNet, mean of the medians over seeds {seeds}: {ft:.2f}x / "
+                f"{fr:.2f}x, {_check(ft <= bound and fr <= bound)}."
             )
     if len(means) == 2:
         f, ph = means["feature"], means["photometric"]
         out.append(
-            f"- feature DFNet_dm (paper) at least as good as photometric, mean of the median translations over seeds "
-            f"{seeds}: {f:.3f} against {ph:.3f} m, {_check(f <= ph)}."
+            f"- feature DFNet_dm ({protocol}) at least as good as photometric, mean of the median translations over "
+            f"seeds {seeds}: {f:.3f} against {ph:.3f} m, {_check(f <= ph)}."
         )
     return out
 
@@ -936,6 +936,13 @@ def parser() -> argparse.ArgumentParser:
         nargs="+",
         default=None,
         help="DFNet seeds that paper-protocol DFNet_dm starts from (default: the first of --seeds)",
+    )
+    ap.add_argument(
+        "--clean-seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="DFNet seeds that clean-protocol DFNet_dm starts from (default: the first of --seeds)",
     )
     ap.add_argument("--finetune-minutes", type=float, default=5.0, help="CPU-minutes of each DFNet_dm run")
     ap.add_argument(
@@ -981,8 +988,9 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     if not 0 <= a.pose_warmup < a.budget:
         ap.error(f"--pose-warmup must be at least 0 and below --budget ({a.budget}), got {a.pose_warmup}")
-    if a.dm_seeds and not set(a.dm_seeds) <= set(a.seeds):
-        ap.error(f"--dm-seeds {a.dm_seeds} must be among --seeds {a.seeds} (DFNet_dm starts from those DFNet runs)")
+    for flag, seeds in (("--dm-seeds", a.dm_seeds), ("--clean-seeds", a.clean_seeds)):
+        if seeds and not set(seeds) <= set(a.seeds):
+            ap.error(f"{flag} {seeds} must be among --seeds {a.seeds} (DFNet_dm starts from those DFNet runs)")
     a.work = a.work.resolve()
     todo = stages(a)
     done = {st.name: a.work / st.name / st.done for st in todo}
