@@ -215,6 +215,10 @@ def stages(a: argparse.Namespace) -> list[Stage]:
     return out + _clean_stages(a)
 
 
+DM_BOUNDS = {"paper": 0.6, "clean": 0.85}
+"""The protocols of DFNet_dm, in the section's order, and issue 16's bound on their median errors over DFNet's."""
+
+
 def dm_seeds(a: argparse.Namespace, protocol: str = "paper") -> list[int]:
     """The DFNet seeds that DFNet_dm runs of ``protocol`` start from (``--dm-seeds`` for the paper protocol,
     ``--clean-seeds`` for the clean one; default the first seed)."""
@@ -229,7 +233,7 @@ def dm_name(a: argparse.Namespace, protocol: str, matching: str, seed: int) -> s
 def dm_runs(a: argparse.Namespace) -> list[tuple[str, str, str, int]]:
     """Every DFNet_dm run as (name, protocol, matching, DFNet seed), each protocol from each of its
     :func:`dm_seeds`."""
-    starts = [(p, s) for p in ("paper", "clean") for s in dm_seeds(a, p)]
+    starts = [(p, s) for p in DM_BOUNDS for s in dm_seeds(a, p)]
     return [(dm_name(a, p, m, s), p, m, s) for p, s in starts for m in ("feature", "photometric")]
 
 
@@ -442,7 +446,7 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
     res["camera_axes"] = camera_axes(work, truth, [n for n in res["poses"] if n.startswith(("dfnet", "dm-"))])
     res["feature_vs_photometric"] = {
         protocol: gap
-        for protocol in ("paper", "clean")
+        for protocol in DM_BOUNDS
         if (gap := median_gap(work, truth, f"dm-{protocol}-feature", f"dm-{protocol}-photometric")) is not None
     }
     return res
@@ -631,7 +635,7 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         else ""
     )
     schedule = f" with `--lr-schedule {a.lr_schedule}`" if a.lr_schedule else ""
-    more = ", the `-sN` rows from `dfnet-sN`" if max(len(dm_seeds(a, p)) for p in ("paper", "clean")) > 1 else ""
+    more = ", the `-sN` rows from `dfnet-sN`" if max(len(dm_seeds(a, p)) for p in DM_BOUNDS) > 1 else ""
     held = (
         f"; the paper-protocol runs with `--holdout-every {a.paper_holdout_every}`"
         + (" (every unlabeled frame trained on; selection scores trained ones)" if a.paper_holdout_every == 0 else "")
@@ -845,7 +849,7 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
         t, rt = _mean(dfn, "median_t_m"), poses["retrieval"]["median_t_m"]
         out.append(f"- DFNet below retrieval in translation: {t:.3f} m against {rt:.3f} m, {_check(t < rt)}.")
     src = poses.get(f"dfnet-s{a.seeds[0]}")
-    for protocol, bound in (("paper", 0.6), ("clean", 0.85)):
+    for protocol, bound in DM_BOUNDS.items():
         for m in ("feature", "photometric"):
             r = poses.get(f"dm-{protocol}-{m}")
             if r is not None and src is not None:
@@ -854,7 +858,7 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
                     f"- DFNet_dm {protocol} ({m}) <= {bound}x DFNet: {ft:.2f}x / {fr:.2f}x, "
                     f"{_check(ft <= bound and fr <= bound)}."
                 )
-        out += _over_seeds(poses, a, protocol, bound)
+        out += _over_seeds(poses, a, protocol)
         f, ph = poses.get(f"dm-{protocol}-feature"), poses.get(f"dm-{protocol}-photometric")
         if f is not None and ph is not None:
             g = res.get("feature_vs_photometric", {}).get(protocol)
@@ -874,9 +878,9 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
     return out or ["- (no runs yet)"]
 
 
-def _over_seeds(poses: dict, a: argparse.Namespace, protocol: str = "paper", bound: float = 0.6) -> list[str]:
+def _over_seeds(poses: dict, a: argparse.Namespace, protocol: str = "paper") -> list[str]:
     """DFNet_dm of ``protocol`` against its DFNet, mean of the medians over its :func:`dm_seeds` (when all ran)."""
-    seeds, out = dm_seeds(a, protocol), []
+    seeds, bound, out = dm_seeds(a, protocol), DM_BOUNDS[protocol], []
     if len(seeds) < 2 or any(f"dfnet-s{s}" not in poses for s in seeds):
         return out
     dfn = [poses[f"dfnet-s{s}"] for s in seeds]

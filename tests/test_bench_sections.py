@@ -215,7 +215,7 @@ def test_redkitchen_paper_dfnet_dm_from_every_dm_seed_and_its_mean_ratio(tmp_pat
     assert lines[2].endswith("over seeds [0, 1, 2]: 0.060 against 0.070 m, met.")
     del poses["dm-paper-feature-s2"]  # a seed not run yet: no mean for feature, none for the comparison
     assert [line[:30] for line in redkitchen._over_seeds(poses, a)] == ["- DFNet_dm paper (photometric)"]
-    assert redkitchen._over_seeds(poses, a, "clean", 0.85) == []  # the clean protocol: from the first seed alone
+    assert redkitchen._over_seeds(poses, a, "clean") == []  # the clean protocol: from the first seed alone
 
 
 def test_redkitchen_clean_dfnet_dm_from_every_clean_seed_and_its_mean_ratio(tmp_path):
@@ -228,7 +228,7 @@ def test_redkitchen_clean_dfnet_dm_from_every_clean_seed_and_its_mean_ratio(tmp_
     for suffix in ("", "-s2"):
         poses[f"dm-clean-feature{suffix}"] = {"median_t_m": 0.08, "median_r_deg": 1.6}
         poses[f"dm-clean-photometric{suffix}"] = {"median_t_m": 0.09, "median_r_deg": 1.8}
-    assert redkitchen._over_seeds(poses, a, "clean", 0.85) == [
+    assert redkitchen._over_seeds(poses, a, "clean") == [
         "- DFNet_dm clean (feature) <= 0.85x DFNet, mean of the medians over seeds [0, 2]: 0.80x / 0.80x, met.",
         "- DFNet_dm clean (photometric) <= 0.85x DFNet, mean of the medians over seeds [0, 2]: 0.90x / 0.90x, "
         "**missed**.",
