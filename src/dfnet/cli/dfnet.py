@@ -25,6 +25,9 @@ class TrainOptions:
         choices=Choices("dfnet.training.dfnet_config:PRESETS", "auto"),
     )
     backbone: str | None = arg(None, help="backbone network", choices=Choices("dfnet.models.dfnet:BackboneName"))
+    width_mult: float | None = arg(None, help="channel multiplier of the backbone (1: the exact network)")
+    adapt_channels: int | None = arg(None, help="channels of the 1x1 adaptation layers (paper: 64)")
+    feature_channels: int | None = arg(None, help="channels of the feature maps (paper: 128)")
     weights: str | None = arg(None, help="initial weights: imagenet, random or a local state-dict file")
     triplet: str | None = arg(
         None,
@@ -81,6 +84,9 @@ def run_train(o: TrainOptions) -> int:
     name = chosen_preset(PRESETS, o.preset, o.data, o.device)
     keys = (
         "backbone",
+        "width_mult",
+        "adapt_channels",
+        "feature_channels",
         "weights",
         "triplet",
         "triplet_distance",
