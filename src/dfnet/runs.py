@@ -192,6 +192,8 @@ class FinetuneRun(Run):
     """Which unlabeled frames were used (``UnlabeledSet.describe()``)."""
     input_hw: tuple[int, int]
     """(H, W) of the images the model takes (its source run's)."""
+    extractor_run: Path | None = None
+    """The DFNet run whose model was the frozen feature extractor G, when it was not ``dfnet_run``'s own."""
 
     @property
     def render_hw(self) -> tuple[int, int]:
@@ -214,6 +216,7 @@ class FinetuneRun(Run):
             "protocol": self.protocol,
             "unlabeled": dict(self.unlabeled),
             "input_hw": list(self.input_hw),
+            **({"extractor_run": str(self.extractor_run)} if self.extractor_run else {}),
         }
 
     @classmethod
@@ -233,6 +236,7 @@ class FinetuneRun(Run):
             protocol=str(_required(d, "protocol", where)),
             unlabeled=d.get("unlabeled") or {},
             input_hw=_hw(_required(d, "input_hw", where), where, "input_hw"),
+            extractor_run=_path(d.get("extractor_run")),
         )
 
 

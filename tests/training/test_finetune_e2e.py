@@ -219,3 +219,37 @@ def test_cosine_schedule_lowers_the_rate_along_the_epoch_budget(runs, tmp_path, 
     finetune(dfnet_run, nerf_run, data, tmp_path / "cos2", pairs)
     spent = [0, 1 / 3, 1 / 2, 5 / 6]
     assert np.allclose(seen, [1e-4 * 0.5 * (1 + np.cos(np.pi * f)) for f in spent])
+
+
+def test_extractor_of_another_run_is_g_and_is_recorded(runs, tmp_path):
+    """``extractor``: G is another DFNet run's model (the official pretrain_featurenet_path). At step 0 F is
+    the same network either way, so the selection loss differs only through G; refinement of the run then
+    matches with that G; an extractor is refused for photometric matching and at another input size."""
+    from dfnet.localization.localize import RunLocalizer
+
+    data, dfnet_run, nerf_run = runs
+    ext_run = tmp_path / "wide"
+    torch.manual_seed(1)
+    wide = _tiny_dfnet().__class__(dataclasses.replace(_tiny_dfnet().arch, width_mult=0.125, feature_channels=4))
+    save_checkpoint(ext_run / "model.pt", model_payload(wide))
+    Normalization.identity().save(ext_run / "normalization.json")
+    cfg = DfnetConfig(input_hw=HW, render_hw=(16, 16))
+    write_run(DfnetRun(path=ext_run, config=cfg.to_dict(), data=data, nerf=nerf_run))
+    ft = dataclasses.replace(PRESETS["quick"], minutes=None, epochs=1)
+    own = finetune(dfnet_run, nerf_run, data, tmp_path / "own", ft)
+    other = tmp_path / "other"
+    cli = [str(dfnet_run), "--nerf", str(nerf_run), "--unlabeled", str(data), "--out", str(other), "--preset", "quick"]
+    assert main(["finetune", *cli, "--epochs", "1", "--extractor", str(ext_run), "--no-progress"]) == 0
+    loss = {r.name: json.loads((r / "metrics.json").read_text())["initial_holdout_loss"] for r in (own, other)}
+    assert loss["own"] != pytest.approx(loss["other"])
+    assert load_run(other).extractor_run == ext_run.resolve() and load_run(own).extractor_run is None
+    assert "extractor_run" not in json.loads((own / "config.json").read_text())
+    g = RunLocalizer(other, device="cpu").extractor
+    assert g.arch.feature_channels == 4 and RunLocalizer(own, device="cpu").extractor.arch.feature_channels == 8
+
+    photometric = dataclasses.replace(ft, matching="photometric")
+    with pytest.raises(ConfigError, match="feature matching"):
+        finetune(dfnet_run, nerf_run, data, tmp_path / "p", photometric, extractor=ext_run)
+    write_run(DfnetRun(path=ext_run, config=dataclasses.replace(cfg, input_hw=(16, 16)).to_dict(), data=data))
+    with pytest.raises(ConfigError, match="16x16 images"):
+        finetune(dfnet_run, nerf_run, data, tmp_path / "size", ft, extractor=ext_run)

@@ -15,7 +15,8 @@ _CFG = "dfnet.training.finetune_config:FinetuneConfig"
 @dataclass(frozen=True)
 class FinetuneOptions:
     dfnet_run: Path = arg(
-        help="the DFNet run to fine-tune (its model is also the frozen feature extractor)", positional=True
+        help="the DFNet run to fine-tune (its model is also the frozen feature extractor unless --extractor)",
+        positional=True,
     )
     nerf: Path = arg(help="the NeRF-H run to render with")
     unlabeled: str = arg(
@@ -23,6 +24,9 @@ class FinetuneOptions:
         "paper: the test split, every 5th / 2nd frame)"
     )
     out: Path = arg(help="output run folder")
+    extractor: Path | None = arg(
+        None, help="another DFNet run whose model is the frozen feature extractor (feature matching; same input size)"
+    )
     preset: str = arg(
         "auto",
         help="starting settings (then the flags below); auto: cpu for a 'dfnet make-scene' "
@@ -102,6 +106,7 @@ def run_finetune(o: FinetuneOptions) -> int:
         force=o.force,
         device=o.device,
         progress=o.progress,
+        extractor=o.extractor,
     )
     metrics = json.loads((out / "metrics.json").read_text())
     print(

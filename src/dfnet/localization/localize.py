@@ -82,6 +82,9 @@ class RunLocalizer:
         self.normalization = Normalization.load(self.run / "normalization.json")
         self.model = load_dfnet(self.run, self.device)
         self.model.requires_grad_(False)
+        ext = getattr(self.info, "extractor_run", None)
+        self.extractor = self.model if ext is None else load_dfnet(ext, self.device).requires_grad_(False)
+        """G of feature refinement: the model itself, or the extractor a DFNet_dm run was fine-tuned with."""
         self._nerf_run = nerf_run
         self._renderer = None
         self.refine_config = refine_config or refine_config_for_run(self.info)
@@ -123,7 +126,7 @@ class RunLocalizer:
         self, images: Tensor, init_world_from_cam_apr: Tensor, intrinsics: Tensor, hist: Tensor, steps: int
     ) -> RefineResult:
         """Test-time refinement of APR-frame poses (``steps = 0``: only the loss at the start)."""
-        extractor = self.model if self.refine_config.matching.matching == "feature" else None
+        extractor = self.extractor if self.refine_config.matching.matching == "feature" else None
         return refine_poses(
             extractor, self.renderer, images, init_world_from_cam_apr, intrinsics, hist, steps, self.refine_config
         )

@@ -4,7 +4,8 @@ For each unlabeled image ``I``: predict ``P = F(I)`` (rotation projected onto SO
 at ``P`` in the APR frame with ``I``'s own histogram at 1/4 of the input size per side, upsample
 bicubically, and minimise L_dm between the features ``G(I)`` and ``G(render)``. Only F trains (Adam 1e-5,
 batch 1 as the paper; BatchNorm frozen: its affine weights do not train and its modules stay in eval
-mode); NeRF-H and G (a frozen copy of the DFNet run's model) stay fixed. Gradients reach F through G,
+mode); NeRF-H and G (a frozen copy of the DFNet run's model, or of another DFNet run's: ``extractor``)
+stay fixed. Gradients reach F through G,
 the renderer and the SVD.
 
 Protocols (recorded in config.json and every output):
@@ -220,13 +221,14 @@ def _source_run(dfnet_run: Path, config: FinetuneConfig) -> tuple[DfnetRun | Fin
 
 
 def trainable_models(
-    dfnet_run: str | Path, config: FinetuneConfig, device
+    dfnet_run: str | Path, config: FinetuneConfig, device, extractor_run: str | Path | None = None
 ) -> tuple[nn.Module | None, nn.Module, list[Tensor]]:
-    """What fine-tuning a DFNet run trains: the frozen feature extractor G (None for photometric matching),
-    the model F (BatchNorm frozen, in train mode) and F's trainable parameters."""
+    """What fine-tuning a DFNet run trains: the frozen feature extractor G (None for photometric matching;
+    ``extractor_run``'s model, by default ``dfnet_run``'s own), the model F (BatchNorm frozen, in train mode)
+    and F's trainable parameters."""
     from dfnet.models.dfnet import load_dfnet
 
-    extractor = load_dfnet(dfnet_run, device) if config.matching == "feature" else None
+    extractor = load_dfnet(extractor_run or dfnet_run, device) if config.matching == "feature" else None
     if extractor is not None:
         freeze(extractor)
     model = load_dfnet(dfnet_run, device)
@@ -235,8 +237,29 @@ def trainable_models(
     return extractor, model, [p for p in model.parameters() if p.requires_grad]
 
 
+def _extractor_run(path: Path | None, src: DfnetRun | FinetuneRun, config: FinetuneConfig) -> Path | None:
+    """``--extractor``: a DFNet run taking images of ``src``'s input size, for feature matching only."""
+    if path is None:
+        return None
+    if config.matching != "feature":
+        raise ConfigError(f"extractor {path}: a feature extractor needs feature matching, not {config.matching!r}")
+    ext = load_run(path, "dfnet", "finetune")
+    if ext.input_hw != src.input_hw:
+        raise ConfigError(
+            f"{ext.file}: the extractor takes {ext.input_hw[0]}x{ext.input_hw[1]} images; "
+            f"{src.path} takes {src.input_hw[0]}x{src.input_hw[1]}"
+        )
+    return ext.path
+
+
 def _setup(
-    src: DfnetRun | FinetuneRun, nerf_run: Path, unlabeled, out: Path, config: FinetuneConfig, ctx: DistContext
+    src: DfnetRun | FinetuneRun,
+    nerf_run: Path,
+    unlabeled,
+    out: Path,
+    config: FinetuneConfig,
+    ctx: DistContext,
+    extractor_run: Path | None,
 ) -> Finetuning:
     """The unlabeled frames, the models, optimiser and generator of a fresh run."""
     norm = Normalization.load(src.path / "normalization.json")
@@ -254,7 +277,7 @@ def _setup(
 
     renderer = load_nerf(nerf_run, ctx.device)
     freeze(renderer)
-    extractor, model, params = trainable_models(src.path, config, ctx.device)
+    extractor, model, params = trainable_models(src.path, config, ctx.device, extractor_run)
     opt = torch.optim.Adam(params, lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
     return Finetuning(
@@ -285,7 +308,7 @@ def _restore(t: Finetuning) -> None:
     log.info("%s: resuming at step %d (epoch %d)", t.out, t.state.step, t.state.epoch)
 
 
-def _write_folder(t: Finetuning, src: DfnetRun | FinetuneRun, nerf_run: Path) -> None:
+def _write_folder(t: Finetuning, src: DfnetRun | FinetuneRun, nerf_run: Path, extractor_run: Path | None) -> None:
     write_run(
         FinetuneRun(
             path=t.out,
@@ -297,6 +320,7 @@ def _write_folder(t: Finetuning, src: DfnetRun | FinetuneRun, nerf_run: Path) ->
             protocol=t.config.protocol,
             unlabeled=t.unlabeled.describe(),
             input_hw=tuple(t.frames.hw),
+            extractor_run=extractor_run.resolve() if extractor_run else None,
         )
     )
     shutil.copyfile(src.path / "normalization.json", t.out / "normalization.json")
@@ -398,11 +422,14 @@ def finetune(
     force: bool = False,
     device: str | torch.device | None = None,
     progress: bool = False,
+    extractor: str | Path | None = None,
 ) -> Path:
     """Fine-tune a DFNet run into a DFNet_dm run at ``out`` (loadable by ``load_dfnet``). Returns ``out``.
 
     ``unlabeled`` is ``DATA`` or ``DATA:SPLIT`` (see the protocols in the module docstring). A folder that
     already holds a run is refused unless ``resume`` (continue it exactly) or ``force`` (start afresh).
+    ``extractor`` is a DFNet run whose model is G instead of ``dfnet_run``'s (feature matching only; the
+    official code's ``pretrain_featurenet_path``), recorded in ``run.json`` as ``extractor_run``.
     """
     nerf_run, out, config = Path(nerf_run), Path(out), config or FinetuneConfig()
     if config.batch_size < 1 or (config.holdout_every != 0 and config.holdout_every < 2):
@@ -411,12 +438,13 @@ def finetune(
     budget = Budget(epochs=config.epochs, minutes=config.minutes, clock=config.budget_clock)
     ctx = init_distributed(str(device) if device is not None else None)
     src, config = _source_run(Path(dfnet_run), config)
+    extractor_run = _extractor_run(None if extractor is None else Path(extractor), src, config)
     resuming = start_run(out, resume, force, "finetune")
-    t = _setup(src, nerf_run, unlabeled, out, config, ctx)
+    t = _setup(src, nerf_run, unlabeled, out, config, ctx, extractor_run)
     if resuming:
         _restore(t)
     if ctx.is_main:
-        _write_folder(t, src, nerf_run)
+        _write_folder(t, src, nerf_run, extractor_run)
     if not resuming:
         _select(t, 0)
     with Loop(
