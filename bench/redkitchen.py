@@ -4,7 +4,9 @@ Rows: NeRF-H test PSNR / SSIM for histogram, frame and no appearance conditionin
 oracle, the retrieval baseline, the PoseNet-style baseline and DFNet at an equal CPU budget; DFNet_dm under
 the paper protocol (every 5th test frame unlabeled, all test frames evaluated) and the clean protocol
 (sequence3), feature and photometric (from every DFNet seed of ``--dm-seeds`` and ``--clean-seeds``);
-test-time refinement (feature and photometric) with ms per image.
+with ``--extractor-arch``, paper-protocol feature DFNet_dm whose extractor G is another DFNet of that width
+(``extractor-sN``, trained like ``dfnet-sN``); test-time refinement (feature and photometric) with ms per
+image.
 
 Every stage is a ``dfnet`` command run as a child process with one torch thread (``OMP_NUM_THREADS=1``);
 its CPU time (the child's user + system time) is recorded in ``WORK/<stage>/bench-stage.json``. A stage
@@ -115,6 +117,14 @@ def stages(a: argparse.Namespace) -> list[Stage]:
         )
     )
     schedule = ("--lr-schedule", a.lr_schedule) if a.lr_schedule else ()
+    # DFNet's budget may start with a pose-only run (the baseline's settings) that DFNet starts from
+    warmup = ("--pose-warmup", str(a.pose_warmup)) if a.pose_warmup > 0 else ()
+
+    def dfnet_stage(name: str, seed: int, *flags: str) -> Stage:
+        train = _train(data, f"{w}/{name}", seed, a.budget, "--nerf", f"{w}/nerf-histogram", *warmup, *schedule, *flags)
+        evaluate = ("eval", f"{w}/{name}", "--json", "--device", "cpu")
+        return Stage(name, (train, evaluate), "eval-test.json", ("nerf-histogram",))
+
     for s in a.seeds:
         out.append(
             Stage(
@@ -126,19 +136,18 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                 "eval-test.json",
             )
         )
-        # DFNet's budget may start with a pose-only run (the baseline's settings) that DFNet starts from
-        warmup = ("--pose-warmup", str(a.pose_warmup)) if a.pose_warmup > 0 else ()
-        out.append(
-            Stage(
-                f"dfnet-s{s}",
-                (
-                    _train(data, f"{w}/dfnet-s{s}", s, a.budget, "--nerf", f"{w}/nerf-histogram", *warmup, *schedule),
-                    ("eval", f"{w}/dfnet-s{s}", "--json", "--device", "cpu"),
-                ),
-                "eval-test.json",
-                ("nerf-histogram",),
-            )
+        out.append(dfnet_stage(f"dfnet-s{s}", s))
+    if a.extractor_arch:
+        width, adapt, feature = a.extractor_arch
+        arch = (
+            "--width-mult",
+            f"{width:g}",
+            "--adapt-channels",
+            str(int(adapt)),
+            "--feature-channels",
+            str(int(feature)),
         )
+        out += [dfnet_stage(f"extractor-s{s}", s, *arch) for s in dm_seeds(a)]
     src = f"dfnet-s{a.seeds[0]}"
     out.append(
         Stage(
@@ -169,6 +178,8 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             else ()
         )
         scale = ("--render-scale", str(a.render_scale)) if a.render_scale is not None else ()
+        own = matching != EXTRACTOR_MATCHING
+        extractor = () if own else ("--extractor", f"{w}/extractor-s{seed}")
         out.append(
             Stage(
                 name,
@@ -187,7 +198,8 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         "--protocol",
                         protocol,
                         "--matching",
-                        matching,
+                        matching if own else "feature",
+                        *extractor,
                         *held,
                         *scale,
                         *_budget(a.finetune_minutes),
@@ -196,12 +208,12 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                     ("eval", f"{w}/{name}", "--json", "--device", "cpu"),
                 ),
                 "eval-test.json",
-                (f"dfnet-s{seed}", "nerf-histogram"),
+                (f"dfnet-s{seed}", "nerf-histogram", *(() if own else (f"extractor-s{seed}",))),
             )
         )
     out.append(Stage(f"curves-{src}", (("@curves", f"{w}/{src}", "8", "3"),), "curves.json", (src, "nerf-histogram")))
     scale = () if a.refine_render_scale is None else (str(a.refine_render_scale),)
-    for run in (src, "dm-paper-feature", "dm-paper-photometric", "dm-clean-feature", "dm-clean-photometric"):
+    for run in (src, *(f"dm-{p}-{m}" for p in DM_BOUNDS for m in dm_matchings(a, p))):
         out.append(
             Stage(
                 f"refine-{run}",
@@ -230,11 +242,22 @@ def dm_name(a: argparse.Namespace, protocol: str, matching: str, seed: int) -> s
     return f"dm-{protocol}-{matching}" + ("" if seed == a.seeds[0] else f"-s{seed}")
 
 
+EXTRACTOR_MATCHING = "feature-extractor"
+"""The DFNet_dm variant of ``--extractor-arch``: feature matching with ``extractor-sN``'s model as G."""
+
+
+def dm_matchings(a: argparse.Namespace, protocol: str) -> tuple[str, ...]:
+    """The DFNet_dm variants of ``protocol``: feature and photometric matching, and for the paper protocol
+    :data:`EXTRACTOR_MATCHING` when ``--extractor-arch`` is given."""
+    extra = (EXTRACTOR_MATCHING,) if protocol == "paper" and a.extractor_arch else ()
+    return ("feature", "photometric", *extra)
+
+
 def dm_runs(a: argparse.Namespace) -> list[tuple[str, str, str, int]]:
     """Every DFNet_dm run as (name, protocol, matching, DFNet seed), each protocol from each of its
-    :func:`dm_seeds`."""
+    :func:`dm_seeds`, each of its :func:`dm_matchings`."""
     starts = [(p, s) for p in DM_BOUNDS for s in dm_seeds(a, p)]
-    return [(dm_name(a, p, m, s), p, m, s) for p, s in starts for m in ("feature", "photometric")]
+    return [(dm_name(a, p, m, s), p, m, s) for p, s in starts for m in dm_matchings(a, p)]
 
 
 SPLIT_FILES = {"train": "TrainSplit.txt", "test": "TestSplit.txt", "unlabeled": "UnlabeledSplit.txt"}
@@ -425,11 +448,12 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
         "retrieval",
         "retrieval-dfnet",
         *(f"{k}-s{s}" for k in ("baseline", "dfnet") for s in a.seeds),
+        *(f"extractor-s{s}" for s in (dm_seeds(a) if a.extractor_arch else ())),
         *(name for name, *_ in dm_runs(a)),
     ]:
         if (e := _load(work, name)) is not None:
             res["poses"][name] = e
-            if name.startswith(("dfnet", "baseline")):
+            if name.startswith(("dfnet", "baseline", "extractor")):
                 res["poses"][name]["train"] = json.loads((work / name / "metrics.json").read_text())
             if name.startswith("dm-"):
                 res["poses"][name]["finetune"] = json.loads((work / name / "metrics.json").read_text())
@@ -850,7 +874,7 @@ def targets(res: dict, a: argparse.Namespace) -> list[str]:
         out.append(f"- DFNet below retrieval in translation: {t:.3f} m against {rt:.3f} m, {_check(t < rt)}.")
     src = poses.get(f"dfnet-s{a.seeds[0]}")
     for protocol, bound in DM_BOUNDS.items():
-        for m in ("feature", "photometric"):
+        for m in dm_matchings(a, protocol):
             r = poses.get(f"dm-{protocol}-{m}")
             if r is not None and src is not None:
                 ft, fr = r["median_t_m"] / src["median_t_m"], r["median_r_deg"] / src["median_r_deg"]
@@ -885,7 +909,7 @@ def _over_seeds(poses: dict, a: argparse.Namespace, protocol: str = "paper") -> 
         return out
     dfn = [poses[f"dfnet-s{s}"] for s in seeds]
     means = {}
-    for m in ("feature", "photometric"):
+    for m in dm_matchings(a, protocol):
         runs = [poses.get(dm_name(a, protocol, m, s)) for s in seeds]
         if all(runs):
             means[m] = _mean(runs, "median_t_m")
@@ -894,7 +918,7 @@ def _over_seeds(poses: dict, a: argparse.Namespace, protocol: str = "paper") -> 
                 f"- DFNet_dm {protocol} ({m}) <= {bound}x DFNet, mean of the medians over seeds {seeds}: {ft:.2f}x / "
                 f"{fr:.2f}x, {_check(ft <= bound and fr <= bound)}."
             )
-    if len(means) == 2:
+    if "feature" in means and "photometric" in means:
         f, ph = means["feature"], means["photometric"]
         out.append(
             f"- feature DFNet_dm ({protocol}) at least as good as photometric, mean of the median translations over "
@@ -949,6 +973,16 @@ def parser() -> argparse.ArgumentParser:
         help="DFNet seeds that clean-protocol DFNet_dm starts from (default: the first of --seeds)",
     )
     ap.add_argument("--finetune-minutes", type=float, default=5.0, help="CPU-minutes of each DFNet_dm run")
+    ap.add_argument(
+        "--extractor-arch",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("WIDTH", "ADAPT", "FEATURE"),
+        help="also train a DFNet of this width and adaptation / feature channels from each --dm-seeds seed "
+        "(extractor-sN, DFNet's budget and recipe) and fine-tune dfnet-sN with it as the feature extractor "
+        "(dm-paper-feature-extractor; dfnet finetune --extractor)",
+    )
     ap.add_argument(
         "--paper-holdout-every",
         type=int,

@@ -63,7 +63,7 @@ def _refine(
     matching: str | None = None,
     render_scale: float | None = None,
 ):
-    from dfnet.localization.refine import refine_config_for_run, refine_poses
+    from dfnet.localization.refine import extractor_for_run, refine_config_for_run, refine_poses
 
     if renderer is None:
         from dfnet.models.nerfh import load_nerf
@@ -72,10 +72,11 @@ def _refine(
             raise ConfigError("--refine needs the run's NeRF-H, but its config.json names none")
         renderer = load_nerf(nerf_run, device)
     poses, losses = [], []
+    extractor = extractor_for_run(info, model, device)
     for i in range(0, len(frames), batch):
         sl = slice(i, i + batch)
         res = refine_poses(
-            model,
+            extractor,
             renderer,
             frames.images[sl],
             apr[sl],

@@ -22,7 +22,14 @@ from dfnet.data.normalization import Normalization
 from dfnet.device import pick_device
 from dfnet.errors import ConfigError
 from dfnet.geometry import quaternion_from_matrix
-from dfnet.localization.refine import RefineConfig, RefineResult, orthonormal_pose, refine_config_for_run, refine_poses
+from dfnet.localization.refine import (
+    RefineConfig,
+    RefineResult,
+    extractor_for_run,
+    orthonormal_pose,
+    refine_config_for_run,
+    refine_poses,
+)
 from dfnet.runs import load_run
 
 log = logging.getLogger(__name__)
@@ -82,9 +89,8 @@ class RunLocalizer:
         self.normalization = Normalization.load(self.run / "normalization.json")
         self.model = load_dfnet(self.run, self.device)
         self.model.requires_grad_(False)
-        ext = getattr(self.info, "extractor_run", None)
-        self.extractor = self.model if ext is None else load_dfnet(ext, self.device).requires_grad_(False)
-        """G of feature refinement: the model itself, or the extractor a DFNet_dm run was fine-tuned with."""
+        self.extractor = extractor_for_run(self.info, self.model, self.device)
+        """G of feature refinement (:func:`dfnet.localization.refine.extractor_for_run`)."""
         self._nerf_run = nerf_run
         self._renderer = None
         self.refine_config = refine_config or refine_config_for_run(self.info)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
 from dfnet.data.images import scale_intrinsics
 from dfnet.geometry import compose, pivot_update, project_to_so3, se3_exp
@@ -95,6 +95,17 @@ def refine_config_for_run(
     if render_scale is not None:
         mc = dataclasses.replace(mc, render_scale=render_scale)
     return RefineConfig(matching=mc)
+
+
+def extractor_for_run(run: DfnetRun | FinetuneRun, model: nn.Module, device) -> nn.Module:
+    """G of a run's feature refinement: the extractor a DFNet_dm run was fine-tuned with when it was another
+    run's (``extractor_run``, frozen), else the run's own ``model``."""
+    ext = run.extractor_run if isinstance(run, FinetuneRun) else None
+    if ext is None:
+        return model
+    from dfnet.models.dfnet import load_dfnet
+
+    return load_dfnet(ext, device).requires_grad_(False)
 
 
 def orthonormal_pose(world_from_cam: Tensor) -> Tensor:
