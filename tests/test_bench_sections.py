@@ -235,3 +235,25 @@ def test_redkitchen_clean_dfnet_dm_from_every_clean_seed_and_its_mean_ratio(tmp_
         "- feature DFNet_dm (clean) at least as good as photometric, mean of the median translations over seeds "
         "[0, 2]: 0.080 against 0.090 m, met.",
     ]
+
+
+def test_redkitchen_extractor_arch_trains_a_wider_dfnet_per_seed_and_fine_tunes_with_it_as_g(tmp_path):
+    a = _redkitchen_args(tmp_path, "--seeds", "0", "1", "--dm-seeds", "0", "1", "--extractor-arch", "0.5", "16", "32")
+    by_name = {st.name: st for st in redkitchen.stages(a)}
+    train, dfnet = by_name["extractor-s1"].commands[0], by_name["dfnet-s1"].commands[0]
+    arch = ["--width-mult", "0.5", "--adapt-channels", "16", "--feature-channels", "32"]
+    assert [v for v in train if v not in arch] == [v.replace("dfnet-s1", "extractor-s1") for v in dfnet]
+    assert " ".join(arch) in " ".join(train)  # DFNet's budget and recipe at another width
+    finetune = by_name["dm-paper-feature-extractor-s1"].commands[0]
+    assert finetune[1] == f"{tmp_path}/dfnet-s1" and finetune[finetune.index("--matching") + 1] == "feature"
+    assert finetune[finetune.index("--extractor") + 1] == f"{tmp_path}/extractor-s1"
+    assert "extractor-s1" in by_name["dm-paper-feature-extractor-s1"].needs
+    assert "refine-dm-paper-feature-extractor" in by_name and "dm-clean-feature-extractor" not in by_name
+    assert "--extractor" not in by_name["dm-paper-feature-s1"].commands[0]
+    assert not any("extractor" in n for n in (st.name for st in redkitchen.stages(_redkitchen_args(tmp_path))))
+    poses = {f"dfnet-s{s}": {"median_t_m": 0.1, "median_r_deg": 2.0} for s in (0, 1)}
+    for suffix in ("", "-s1"):
+        poses[f"dm-paper-feature-extractor{suffix}"] = {"median_t_m": 0.05, "median_r_deg": 1.1}
+    assert redkitchen._over_seeds(poses, a) == [
+        "- DFNet_dm paper (feature-extractor) <= 0.6x DFNet, mean of the medians over seeds [0, 1]: 0.50x / 0.55x, met."
+    ]

@@ -213,13 +213,20 @@ def test_cli_train_baseline_and_eval(scene, tmp_path, capsys):
                 "none",
                 "--triplet-weight",
                 "0.5",
+                "--width-mult",
+                "0.125",
+                "--adapt-channels",
+                "4",
+                "--feature-channels",
+                "8",
                 "--no-progress",
             ]
         )
         == 0
     )
     cfg = json.loads((run / "config.json").read_text())["config"]
-    assert cfg["minutes"] is None and cfg["epochs"] == 1 and cfg["width_mult"] == 0.25
+    assert cfg["minutes"] is None and cfg["epochs"] == 1
+    assert (cfg["width_mult"], cfg["adapt_channels"], cfg["feature_channels"]) == (0.125, 4, 8)  # not the preset's
     assert cfg["triplet_weight"] == 0.5
     assert main(["eval", str(run), "--json"]) == 0
     out = capsys.readouterr().out
