@@ -17,3 +17,7 @@ def test_set_lr_gives_every_parameter_group_the_rate():
     opt = torch.optim.Adam([{"params": [a], "lr": 1.0}, {"params": [b], "lr": 2.0}])
     set_lr(opt, 0.5)
     assert [g["lr"] for g in opt.param_groups] == [0.5, 0.5]
+    set_lr(opt, [0.1, 0.3])  # refinement: rotation and translation, each its own rate
+    assert [g["lr"] for g in opt.param_groups] == [0.1, 0.3]
+    with pytest.raises(ValueError):
+        set_lr(opt, [0.1])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 
 def half_cosine(spent: float, final: float = 0.0) -> float:
@@ -10,7 +11,9 @@ def half_cosine(spent: float, final: float = 0.0) -> float:
     return final + (1 - final) * 0.5 * (1 + math.cos(math.pi * spent))
 
 
-def set_lr(optimizer, lr: float) -> None:
-    """Give every parameter group of ``optimizer`` the rate ``lr``."""
-    for group in optimizer.param_groups:
-        group["lr"] = lr
+def set_lr(optimizer, lr: float | Sequence[float]) -> None:
+    """Give every parameter group of ``optimizer`` the rate ``lr``, or each group its own rate of the
+    sequence ``lr`` (one per group, in order)."""
+    rates = [lr] * len(optimizer.param_groups) if isinstance(lr, int | float) else list(lr)
+    for group, rate in zip(optimizer.param_groups, rates, strict=True):
+        group["lr"] = rate

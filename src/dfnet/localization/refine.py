@@ -34,7 +34,7 @@ from dfnet.localization.matching import (
     render_for_matching,
 )
 from dfnet.runs import DfnetRun, FinetuneRun
-from dfnet.schedules import half_cosine
+from dfnet.schedules import half_cosine, set_lr
 
 log = logging.getLogger(__name__)
 
@@ -180,8 +180,7 @@ def refine_poses(
             _set_grad(rot, g_rot)
             _set_grad(trans, g_trans)
             if config.lr_schedule == "cosine":
-                for group, lr in zip(opt.param_groups, (config.lr_rot, config.lr_trans), strict=True):
-                    group["lr"] = lr * half_cosine(step / steps)
+                set_lr(opt, [lr * half_cosine(step / steps) for lr in (config.lr_rot, config.lr_trans)])
             opt.step()
         log.debug("refined %d poses over %d steps: loss %.4f -> %.4f", b, steps, initial.mean(), best_loss.mean())
     finally:
