@@ -51,6 +51,9 @@ def add_section_args(ap: argparse.ArgumentParser, default: str) -> None:
     """``--section`` (which section, and bench-SECTION.json, to write) and ``--title`` (for its heading)."""
     ap.add_argument("--section", default=default, help="docs section (and bench-SECTION.json) to write")
     ap.add_argument("--title", default="", help="what the runs are, appended to the section heading")
+    ap.add_argument(
+        "--overwrite", action="store_true", help="replace a section whose results came from another --work folder"
+    )
 
 
 def heading(text: str, title: str = "") -> str:
@@ -104,8 +107,21 @@ def write_markdown(name: str, markdown: str, docs: Path = BENCHMARKS, drop: tupl
     atomic_write_text(docs, text)
 
 
-def write_section(name: str, markdown: str, results: dict, docs: Path = BENCHMARKS) -> None:
-    """docs/bench-NAME.json and section NAME of docs/benchmarks.md."""
+def write_section(
+    name: str, markdown: str, results: dict, docs: Path = BENCHMARKS, work: Path | None = None, overwrite: bool = False
+) -> None:
+    """docs/bench-NAME.json and section NAME of docs/benchmarks.md. With ``work`` (the folder the runs are in),
+    the results record it, and a section whose results came from another folder is replaced only with
+    ``overwrite``: a run of a few stages in a new folder does not silently take the place of a finished one."""
+    if work is not None:
+        path = results_path(name)
+        earlier = json.loads(path.read_text()).get("work") if path.exists() else str(work)
+        if earlier != str(work) and not overwrite:
+            raise SystemExit(
+                f"{path} holds results from {earlier or 'a work folder it does not record'}, not {work}: "
+                "write another section (--section NAME) or pass --overwrite to replace it"
+            )
+        results = {**results, "work": str(work)}
     save_results(name, results)
     write_markdown(name, markdown, docs)
 

@@ -12,6 +12,8 @@ Every stage is a ``dfnet`` command run as a child process with one torch thread 
 its CPU time (the child's user + system time) is recorded in ``WORK/<stage>/bench-stage.json``. A stage
 whose result file exists is reused, so the script resumes: run pieces as they become possible
 (``--stages nerf-histogram retrieval``) and write the section from whatever is there (``--stages none``).
+The section records its work folder; one written from another folder is replaced only with ``--overwrite``,
+so runs in a new folder go to a new ``--section``.
 Budgets are process CPU time (``--budget-clock process``), so a shared machine changes only the wall time.
 Nothing is selected on the test frames: DFNet selects on its validation frames (10% of sequence1),
 fine-tuning on held-out unlabeled frames.
@@ -1044,7 +1046,8 @@ def main(argv: list[str] | None = None) -> None:
         run_stage(st, a.work)
     res = collect(a.work, a)
     res["stages"] = {p.parent.name: json.loads(p.read_text()) for p in sorted(a.work.glob(f"*/{STAGE_FILE}"))}
-    write_section(a.section, markdown(res, a, command_line("bench.redkitchen", argv)), res)
+    md = markdown(res, a, command_line("bench.redkitchen", argv))
+    write_section(a.section, md, res, work=a.work, overwrite=a.overwrite)
 
 
 if __name__ == "__main__":

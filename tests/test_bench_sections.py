@@ -24,6 +24,18 @@ def test_write_markdown_replaces_appends_above_notes_and_drops(tmp_path):
     assert text.rstrip().endswith("notes")
 
 
+def test_write_section_keeps_a_section_from_another_work_folder_unless_told(tmp_path, monkeypatch):
+    monkeypatch.setattr(_report, "results_path", lambda name: tmp_path / f"bench-{name}.json")
+    docs = tmp_path / "benchmarks.md"
+    _report.write_section("a", "from one", {"x": 1}, docs=docs, work=tmp_path / "one")
+    _report.write_section("a", "one again", {"x": 2}, docs=docs, work=tmp_path / "one")  # same folder: rewritten
+    with pytest.raises(SystemExit, match=r"bench-a.json holds results from .*one, not .*two: .*--overwrite"):
+        _report.write_section("a", "from two", {"x": 3}, docs=docs, work=tmp_path / "two")
+    assert "one again" in docs.read_text() and json.loads((tmp_path / "bench-a.json").read_text())["x"] == 2
+    _report.write_section("a", "from two", {"x": 3}, docs=docs, work=tmp_path / "two", overwrite=True)
+    assert json.loads((tmp_path / "bench-a.json").read_text()) == {"x": 3, "work": str(tmp_path / "two")}
+
+
 def test_table_leaves_out_empty_columns():
     assert _report.table(["x", "p", "q"], [["1", "-", "2"], ["3", "-", "-"]]) == [
         "| x | q |",
