@@ -5,8 +5,9 @@ oracle, the retrieval baseline, the PoseNet-style baseline and DFNet at an equal
 the paper protocol (every 5th test frame unlabeled, all test frames evaluated) and the clean protocol
 (sequence3), feature and photometric (from every DFNet seed of ``--dm-seeds`` and ``--clean-seeds``);
 with ``--extractor-arch``, paper-protocol feature DFNet_dm whose extractor G is another DFNet of that width
-(``extractor-sN``, trained like ``dfnet-sN``); test-time refinement (feature and photometric) with ms per
-image.
+(``extractor-sN``, trained like ``dfnet-sN``); with ``--photometric-weight``, paper-protocol DFNet_dm on L_dm
+plus that multiple of the RGB error (``dm-paper-combined``, the official code's ``combine_loss_w``);
+test-time refinement (feature and photometric) with ms per image.
 
 Every stage is a ``dfnet`` command run as a child process with one torch thread (``OMP_NUM_THREADS=1``);
 its CPU time (the child's user + system time) is recorded in ``WORK/<stage>/bench-stage.json``. A stage
@@ -180,8 +181,6 @@ def stages(a: argparse.Namespace) -> list[Stage]:
             else ()
         )
         scale = ("--render-scale", str(a.render_scale)) if a.render_scale is not None else ()
-        own = matching != EXTRACTOR_MATCHING
-        extractor = () if own else ("--extractor", f"{w}/extractor-s{seed}")
         out.append(
             Stage(
                 name,
@@ -199,9 +198,7 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                         "cpu",
                         "--protocol",
                         protocol,
-                        "--matching",
-                        matching if own else "feature",
-                        *extractor,
+                        *_matching_flags(a, matching, seed),
                         *held,
                         *scale,
                         *_budget(a.finetune_minutes),
@@ -210,7 +207,11 @@ def stages(a: argparse.Namespace) -> list[Stage]:
                     ("eval", f"{w}/{name}", "--json", "--device", "cpu"),
                 ),
                 "eval-test.json",
-                (f"dfnet-s{seed}", "nerf-histogram", *(() if own else (f"extractor-s{seed}",))),
+                (
+                    f"dfnet-s{seed}",
+                    "nerf-histogram",
+                    *((f"extractor-s{seed}",) if matching == EXTRACTOR_MATCHING else ()),
+                ),
             )
         )
     out.append(Stage(f"curves-{src}", (("@curves", f"{w}/{src}", "8", "3"),), "curves.json", (src, "nerf-histogram")))
@@ -248,11 +249,28 @@ EXTRACTOR_MATCHING = "feature-extractor"
 """The DFNet_dm variant of ``--extractor-arch``: feature matching with ``extractor-sN``'s model as G."""
 
 
+COMBINED_MATCHING = "combined"
+"""The DFNet_dm variant of ``--photometric-weight``: L_dm plus that multiple of the RGB error."""
+
+
 def dm_matchings(a: argparse.Namespace, protocol: str) -> tuple[str, ...]:
     """The DFNet_dm variants of ``protocol``: feature and photometric matching, and for the paper protocol
-    :data:`EXTRACTOR_MATCHING` when ``--extractor-arch`` is given."""
-    extra = (EXTRACTOR_MATCHING,) if protocol == "paper" and a.extractor_arch else ()
+    :data:`EXTRACTOR_MATCHING` when ``--extractor-arch`` is given and :data:`COMBINED_MATCHING` when
+    ``--photometric-weight`` is."""
+    paper = protocol == "paper"
+    extra = (EXTRACTOR_MATCHING,) * bool(paper and a.extractor_arch) + (COMBINED_MATCHING,) * bool(
+        paper and a.photometric_weight
+    )
     return ("feature", "photometric", *extra)
+
+
+def _matching_flags(a: argparse.Namespace, matching: str, seed: int) -> tuple[str, ...]:
+    """The ``dfnet finetune`` flags of a :func:`dm_matchings` variant from ``dfnet-s{seed}``."""
+    if matching == EXTRACTOR_MATCHING:
+        return ("--matching", "feature", "--extractor", f"{a.work}/extractor-s{seed}")
+    if matching == COMBINED_MATCHING:
+        return ("--matching", "feature", "--photometric-weight", f"{a.photometric_weight:g}")
+    return ("--matching", matching)
 
 
 def dm_runs(a: argparse.Namespace) -> list[tuple[str, str, str, int]]:
@@ -674,8 +692,13 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         if a.render_scale is not None
         else ""
     )
+    combined = (
+        f"; `dm-paper-combined`: L_dm plus {a.photometric_weight:g} x the RGB error (`--photometric-weight`)"
+        if a.photometric_weight
+        else ""
+    )
     dm = (
-        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}{scale}"
+        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}{scale}{combined}"
         if "dm-paper-feature" in cpu
         else ""
     )
@@ -984,6 +1007,13 @@ def parser() -> argparse.ArgumentParser:
         help="also train a DFNet of this width and adaptation / feature channels from each --dm-seeds seed "
         "(extractor-sN, DFNet's budget and recipe) and fine-tune dfnet-sN with it as the feature extractor "
         "(dm-paper-feature-extractor; dfnet finetune --extractor)",
+    )
+    ap.add_argument(
+        "--photometric-weight",
+        type=float,
+        default=0.0,
+        help="also fine-tune paper-protocol DFNet_dm from each --dm-seeds seed with L_dm plus this multiple of "
+        "the RGB error (dm-paper-combined; dfnet finetune --photometric-weight)",
     )
     ap.add_argument(
         "--paper-holdout-every",

@@ -3,8 +3,10 @@ import math
 import pytest
 import torch
 
+from dfnet.errors import ConfigError
 from dfnet.localization.matching import (
     MatchingConfig,
+    check_photometric_weight,
     cosine_loss_per_channel,
     cosine_loss_per_pixel,
     feature_loss,
@@ -106,3 +108,16 @@ def test_matching_loss_feature_and_photometric():
     assert (matching_loss(model, img, other, cfg) > 0.01).all()
     photo = MatchingConfig(matching="photometric")
     assert torch.allclose(matching_loss(None, img, other, photo), (img - other).square().flatten(1).mean(1))
+
+
+def test_photometric_weight_adds_the_rgb_error_to_feature_matching_only():
+    model = ConvFeatures().eval()
+    img, other = torch.rand(2, 3, 8, 8), torch.rand(2, 3, 8, 8)
+    feature = matching_loss(model, img, other, MatchingConfig())
+    combined = matching_loss(model, img, other, MatchingConfig(photometric_weight=30.0))
+    assert torch.allclose(combined, feature + 30.0 * photometric_loss(img, other))
+    check_photometric_weight(0.0, "photometric")
+    with pytest.raises(ConfigError, match="feature matching, not photometric"):
+        check_photometric_weight(1.0, "photometric")
+    with pytest.raises(ConfigError, match="-1"):
+        check_photometric_weight(-1.0, "feature")

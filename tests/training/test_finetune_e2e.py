@@ -253,3 +253,32 @@ def test_extractor_of_another_run_is_g_and_is_recorded(runs, tmp_path):
     write_run(DfnetRun(path=ext_run, config=dataclasses.replace(cfg, input_hw=(16, 16)).to_dict(), data=data))
     with pytest.raises(ConfigError, match="16x16 images"):
         finetune(dfnet_run, nerf_run, data, tmp_path / "size", ft, extractor=ext_run)
+
+
+def test_photometric_weight_reaches_the_run_its_selection_and_its_refinement(runs, tmp_path):
+    """``--photometric-weight``: L_dm plus that multiple of the RGB error (the official combine_loss_w). It is
+    recorded, raises the selection loss at step 0 (F is the same network), and refinement of the run matches
+    with it unless another kind of matching is asked for; photometric matching refuses it."""
+    from dfnet.localization.refine import refine_config_for_run
+
+    data, dfnet_run, nerf_run = runs
+    ft = dataclasses.replace(PRESETS["quick"], minutes=None, epochs=1)
+    own = finetune(dfnet_run, nerf_run, data, tmp_path / "own", ft)
+    both = tmp_path / "both"
+    cli = [str(dfnet_run), "--nerf", str(nerf_run), "--unlabeled", str(data), "--out", str(both), "--preset", "quick"]
+    assert main(["finetune", *cli, "--epochs", "1", "--photometric-weight", "50", "--no-progress"]) == 0
+    loss = {r.name: json.loads((r / "metrics.json").read_text())["initial_holdout_loss"] for r in (own, both)}
+    assert loss["both"] > loss["own"]
+    run = load_run(both)
+    assert run.config["photometric_weight"] == 50.0
+    assert refine_config_for_run(run).matching.photometric_weight == 50.0
+    assert refine_config_for_run(run, matching="photometric").matching.photometric_weight == 0.0
+    assert refine_config_for_run(load_run(own)).matching.photometric_weight == 0.0
+    with pytest.raises(ConfigError, match="photometric_weight"):
+        finetune(
+            dfnet_run,
+            nerf_run,
+            data,
+            tmp_path / "p",
+            dataclasses.replace(ft, matching="photometric", photometric_weight=1.0),
+        )

@@ -38,6 +38,9 @@ class FinetuneOptions:
     )
     cosine: str | None = arg(None, help="cosine form of L_dm", choices=Choices(f"{_CFG}.cosine"))
     levels: tuple[int, ...] | None = arg(None, help="feature levels matched (0 finest, 1 middle, 2 coarse)")
+    photometric_weight: float | None = arg(
+        None, help="feature matching plus this multiple of the RGB error (official combine_loss_w; paper: 0)"
+    )
     render_scale: float | None = arg(
         None, help="render size as a fraction of the input size per side (default: the DFNet run's own)"
     )
@@ -86,6 +89,7 @@ def run_finetune(o: FinetuneOptions) -> int:
         "matching",
         "cosine",
         "levels",
+        "photometric_weight",
         "render_scale",
         "protocol",
         "split_rule",

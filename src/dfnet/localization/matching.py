@@ -8,8 +8,9 @@ Two cosine forms, both ``1 - mean cosine`` with ``eps = 1e-6`` in the denominato
   for each channel the cosine between the two whole spatial maps (flattened to H*W), averaged over channels.
 
 Both are averaged over the chosen feature levels. ``photometric`` is the Direct-PN+U baseline: an RGB
-error between the real image and the render. Every loss returns one value per image, shape (B,), so the
-per-image refiner can track each query.
+error between the real image and the render; feature matching can add it with a weight
+(``photometric_weight``, the official code's ``combine_loss_w``). Every loss returns one value per image,
+shape (B,), so the per-image refiner can track each query.
 
 Shapes: B batch, C channels, H W image/feature size, K histogram bins, L levels.
 """
@@ -78,10 +79,19 @@ class MatchingConfig:
     """Feature levels compared: 0 finest (conv1_2), 1 middle (conv3_3), 2 coarse (conv5_3)."""
     photometric: Literal["mse", "l1"] = "mse"
     """RGB error of the photometric baseline."""
+    photometric_weight: float = 0.0
+    """Feature matching only: add this multiple of the RGB error to L_dm (the middle weight of the official
+    code's ``combine_loss_w``; the paper's DFNet_dm: 0)."""
     render_scale: float = 0.25
     """Render at this fraction of the input size per side, then upsample bicubically (paper: 1/4)."""
     clamp: bool = True
     """Clamp the upsampled render to [0, 1], as DFNet's training pairs are (the official tiny render is not)."""
+
+
+def check_photometric_weight(weight: float, matching: str) -> None:
+    """The photometric term's weight is >= 0 and is added to feature matching only."""
+    if weight < 0 or (weight > 0 and matching != "feature"):
+        raise ConfigError(f"photometric_weight is a weight >= 0 added to feature matching, not {matching}: {weight}")
 
 
 def check_render_scale(scale: float | None, name: str = "render_scale") -> None:
@@ -147,4 +157,7 @@ def matching_loss(
         with torch.no_grad():
             real_features = extract_features(model, real_images, config.levels)
     rendered_features = extract_features(model, rendered, config.levels)
-    return feature_loss(real_features, rendered_features, config.cosine)
+    loss = feature_loss(real_features, rendered_features, config.cosine)
+    if config.photometric_weight:
+        loss = loss + config.photometric_weight * photometric_loss(real_images, rendered, config.photometric)
+    return loss

@@ -76,9 +76,10 @@ class RefineResult:
 def refine_config_for_run(
     run: DfnetRun | FinetuneRun, matching: str | None = None, render_scale: float | None = None
 ) -> RefineConfig:
-    """The refinement a run implies: a DFNet_dm run refines with its own matching; a DFNet run with L_dm
-    on the finest level at its own render size (``render_hw`` / ``input_hw``). ``matching`` ('feature' or
-    'photometric') replaces the kind of loss, ``render_scale`` (a fraction of the input size per side, in
+    """The refinement a run implies: a DFNet_dm run refines with its own matching (photometric term
+    included); a DFNet run with L_dm on the finest level at its own render size (``render_hw`` /
+    ``input_hw``). ``matching`` ('feature' or 'photometric') replaces the kind of loss (another kind than the
+    run's drops the photometric term), ``render_scale`` (a fraction of the input size per side, in
     (0, 1]) the render size."""
     check_render_scale(render_scale, "the refinement's render scale")
     if isinstance(run, FinetuneRun):
@@ -86,12 +87,13 @@ def refine_config_for_run(
             matching=run.option("matching"),
             cosine=run.option("cosine"),
             levels=tuple(run.option("levels")),
+            photometric_weight=float(run.config.get("photometric_weight", 0.0)),
             render_scale=float(run.option("render_scale")),
         )
     else:
         mc = MatchingConfig(render_scale=run.render_hw[0] / run.input_hw[0])
-    if matching is not None:
-        mc = dataclasses.replace(mc, matching=matching)
+    if matching is not None and matching != mc.matching:
+        mc = dataclasses.replace(mc, matching=matching, photometric_weight=0.0)
     if render_scale is not None:
         mc = dataclasses.replace(mc, render_scale=render_scale)
     return RefineConfig(matching=mc)

@@ -40,7 +40,13 @@ from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError, TrainingDiverged
 from dfnet.geometry import matrix_from_pose12
-from dfnet.localization.matching import MatchingConfig, check_render_scale, matching_loss, render_for_matching
+from dfnet.localization.matching import (
+    MatchingConfig,
+    check_photometric_weight,
+    check_render_scale,
+    matching_loss,
+    render_for_matching,
+)
 from dfnet.localization.refine import orthonormal_pose
 from dfnet.runs import DfnetRun, FinetuneRun, load_run, write_run
 from dfnet.schedules import half_cosine, set_lr
@@ -435,6 +441,7 @@ def finetune(
     if config.batch_size < 1 or (config.holdout_every != 0 and config.holdout_every < 2):
         raise ConfigError("batch_size must be >= 1 and holdout_every 0 (nothing held out) or >= 2")
     check_render_scale(config.render_scale)
+    check_photometric_weight(config.photometric_weight, config.matching)
     budget = Budget(epochs=config.epochs, minutes=config.minutes, clock=config.budget_clock)
     ctx = init_distributed(str(device) if device is not None else None)
     src, config = _source_run(Path(dfnet_run), config)

@@ -29,6 +29,9 @@ class FinetuneConfig(Config):
     """Cosine form of L_dm: 'per_channel' (official code) or 'per_pixel' (the paper's formula)."""
     levels: tuple[int, ...] = (0,)
     """Feature levels matched (0 finest; paper table 6(a): the finest alone is best)."""
+    photometric_weight: float = 0.0
+    """Feature matching only: L_dm plus this multiple of the RGB error (the official code's ``combine_loss_w``
+    middle weight; the paper's DFNet_dm: 0)."""
     render_scale: float | None = None
     """Render size as a fraction of the input size per side, upsampled bicubically (paper: 1/4);
     None: the DFNet run's own ``render_hw`` / ``input_hw``."""
@@ -88,6 +91,7 @@ RESUME_FIXED = (
     "matching",
     "cosine",
     "levels",
+    "photometric_weight",
     "render_scale",
     "protocol",
     "paper_skip",
@@ -109,7 +113,11 @@ def resume_changes(saved: FinetuneConfig, config: FinetuneConfig) -> list[str]:
 def matching_config(config: FinetuneConfig) -> MatchingConfig:
     """The matching part of a fine-tuning config (shared with test-time refinement)."""
     return MatchingConfig(
-        matching=config.matching, cosine=config.cosine, levels=tuple(config.levels), render_scale=config.render_scale
+        matching=config.matching,
+        cosine=config.cosine,
+        levels=tuple(config.levels),
+        photometric_weight=config.photometric_weight,
+        render_scale=config.render_scale,
     )
 
 
