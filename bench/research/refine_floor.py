@@ -2,7 +2,7 @@
 
 Run: ``.venv/bin/python -m bench.research.refine_floor RUN --out FILE.json [--split test] [--frames 20]
 [--size 60x80 ...] [--nerf NERF_RUN] [--start truth pred] [--matching feature photometric]
-[--schedule constant cosine] [--levels 0 0,1 0,1,2]``.
+[--schedule constant cosine] [--levels 0 0,1 0,1,2] [--photometric-weight 0 10 30]``.
 
 ``RUN`` is a DFNet or DFNet_dm run folder (of ``bench.redkitchen``'s work folder). Every combination of the
 listed sizes, starts, matchings and schedules refines the same ``--frames`` frames, evenly spread over
@@ -11,9 +11,10 @@ at the compared size (render scale 1). A size other than the run's input size lo
 that size, so the comparison is finer than DFNet's input; the starting predictions are always made at the
 input size. ``--start truth`` starts at the true poses: where the loss's minimum lies. ``--nerf`` swaps in
 another NeRF-H run. ``--levels`` lists the feature levels compared by feature matching, each a variant
-(default: the run's own). Each row (median errors before and after, the loss, CPU seconds per image) is appended
-to the ``rows`` of ``--out`` as soon as it is done; the findings of section ``redkitchen-half-steps`` in
-docs/benchmarks.md quote them.
+(default: the run's own); ``--photometric-weight`` lists the multiples of the RGB error that feature matching
+adds (``MatchingConfig.photometric_weight``), each a variant (default 0). Each row (median errors before and
+after, the loss, CPU seconds per image) is appended to the ``rows`` of ``--out`` as soon as it is done; the
+findings of section ``redkitchen-half-steps`` in docs/benchmarks.md quote them.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--matching", nargs="+", choices=("feature", "photometric"), default=["feature", "photometric"])
     ap.add_argument("--schedule", nargs="+", choices=("constant", "cosine"), default=["constant"])
     ap.add_argument("--levels", nargs="+", default=None, help="feature levels, comma-separated, e.g. 0 0,1 0,1,2")
+    ap.add_argument("--photometric-weight", type=float, nargs="+", default=[0.0], help="feature matching's RGB term")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     loc = RunLocalizer(a.run, nerf_run=a.nerf)
@@ -60,16 +62,24 @@ def main(argv: list[str] | None = None) -> None:
     gt = at_input.world_from_cam_apr[idx]
     starts = {"truth": gt, "pred": loc.predict_apr(at_input.images[idx])}
     level_sets = [tuple(map(int, lv.split(","))) for lv in a.levels] if a.levels else [None]
-    variants = [(m, lv) for m in a.matching for lv in (level_sets if m == "feature" else [None])]
+    weights = a.photometric_weight
+    variants = [
+        (m, lv, w)
+        for m in a.matching
+        for lv in (level_sets if m == "feature" else [None])
+        for w in (weights if m == "feature" else [0.0])
+    ]
     sizes = [tuple(map(int, s.split("x"))) for s in a.size] if a.size else [tuple(loc.hw)]
     doc = json.loads(a.out.read_text()) if a.out.is_file() else {"rows": []}
     for hw in sizes:
         frames = at_input if hw == tuple(loc.hw) else load_frames(scene, a.split, hw)
         images, k, hist = frames.images[idx], frames.intrinsics[idx], frames.histograms[idx]
-        for start, (matching, levels), schedule in itertools.product(a.start, variants, a.schedule):
+        for start, (matching, levels, weight), schedule in itertools.product(a.start, variants, a.schedule):
             own = refine_config_for_run(loc.info, matching, 1.0).matching
             if levels is not None:
                 own = dataclasses.replace(own, levels=levels)
+            if matching == "feature":
+                own = dataclasses.replace(own, photometric_weight=weight)
             loc.refine_config = dataclasses.replace(REFINE_BY_MATCHING[matching], matching=own, lr_schedule=schedule)
             t0 = time.process_time()
             res = loc.refine(images, starts[start], k, hist, STEPS)
@@ -83,6 +93,7 @@ def main(argv: list[str] | None = None) -> None:
                 "matching": matching,
                 "schedule": schedule,
                 "levels": list(own.levels),
+                "photometric_weight": own.photometric_weight,
                 "steps": STEPS,
                 "before": error_medians(*pose_errors(starts[start], gt)),
                 "after": error_medians(*pose_errors(res.world_from_cam_apr, gt)),
