@@ -257,10 +257,11 @@ def dm_matchings(a: argparse.Namespace, protocol: str) -> tuple[str, ...]:
     """The DFNet_dm variants of ``protocol``: feature and photometric matching, and for the paper protocol
     :data:`EXTRACTOR_MATCHING` when ``--extractor-arch`` is given and :data:`COMBINED_MATCHING` when
     ``--photometric-weight`` is."""
-    paper = protocol == "paper"
-    extra = (EXTRACTOR_MATCHING,) * bool(paper and a.extractor_arch) + (COMBINED_MATCHING,) * bool(
-        paper and a.photometric_weight
-    )
+    extra = []
+    if protocol == "paper" and a.extractor_arch:
+        extra.append(EXTRACTOR_MATCHING)
+    if protocol == "paper" and a.photometric_weight:
+        extra.append(COMBINED_MATCHING)
     return ("feature", "photometric", *extra)
 
 

@@ -12,9 +12,9 @@ that size, so the comparison is finer than DFNet's input; the starting predictio
 input size. ``--start truth`` starts at the true poses: where the loss's minimum lies. ``--nerf`` swaps in
 another NeRF-H run. ``--levels`` lists the feature levels compared by feature matching, each a variant
 (default: the run's own); ``--photometric-weight`` lists the multiples of the RGB error that feature matching
-adds (``MatchingConfig.photometric_weight``), each a variant (default 0). Each row (median errors before and
-after, the loss, CPU seconds per image) is appended to the ``rows`` of ``--out`` as soon as it is done; the
-findings of section ``redkitchen-half-steps`` in docs/benchmarks.md quote them.
+adds (``MatchingConfig.photometric_weight``), each a variant (default: the run's own). Each row (median
+errors before and after, the loss, CPU seconds per image) is appended to the ``rows`` of ``--out`` as soon as it
+is done; the findings of section ``redkitchen-half-steps`` in docs/benchmarks.md quote them.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--matching", nargs="+", choices=("feature", "photometric"), default=["feature", "photometric"])
     ap.add_argument("--schedule", nargs="+", choices=("constant", "cosine"), default=["constant"])
     ap.add_argument("--levels", nargs="+", default=None, help="feature levels, comma-separated, e.g. 0 0,1 0,1,2")
-    ap.add_argument("--photometric-weight", type=float, nargs="+", default=[0.0], help="feature matching's RGB term")
+    ap.add_argument("--photometric-weight", type=float, nargs="+", default=[None], help="feature matching's RGB term")
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
     loc = RunLocalizer(a.run, nerf_run=a.nerf)
@@ -62,12 +62,11 @@ def main(argv: list[str] | None = None) -> None:
     gt = at_input.world_from_cam_apr[idx]
     starts = {"truth": gt, "pred": loc.predict_apr(at_input.images[idx])}
     level_sets = [tuple(map(int, lv.split(","))) for lv in a.levels] if a.levels else [None]
-    weights = a.photometric_weight
     variants = [
         (m, lv, w)
         for m in a.matching
         for lv in (level_sets if m == "feature" else [None])
-        for w in (weights if m == "feature" else [0.0])
+        for w in (a.photometric_weight if m == "feature" else [None])
     ]
     sizes = [tuple(map(int, s.split("x"))) for s in a.size] if a.size else [tuple(loc.hw)]
     doc = json.loads(a.out.read_text()) if a.out.is_file() else {"rows": []}
@@ -78,7 +77,7 @@ def main(argv: list[str] | None = None) -> None:
             own = refine_config_for_run(loc.info, matching, 1.0).matching
             if levels is not None:
                 own = dataclasses.replace(own, levels=levels)
-            if matching == "feature":
+            if weight is not None:
                 own = dataclasses.replace(own, photometric_weight=weight)
             loc.refine_config = dataclasses.replace(REFINE_BY_MATCHING[matching], matching=own, lr_schedule=schedule)
             t0 = time.process_time()

@@ -90,8 +90,10 @@ class MatchingConfig:
 
 def check_photometric_weight(weight: float, matching: str) -> None:
     """The photometric term's weight is >= 0 and is added to feature matching only."""
-    if weight < 0 or (weight > 0 and matching != "feature"):
-        raise ConfigError(f"photometric_weight is a weight >= 0 added to feature matching, not {matching}: {weight}")
+    if weight < 0:
+        raise ConfigError(f"photometric_weight must be >= 0: {weight}")
+    if weight > 0 and matching != "feature":
+        raise ConfigError(f"photometric_weight is added to feature matching, not {matching}: {weight}")
 
 
 def check_render_scale(scale: float | None, name: str = "render_scale") -> None:
