@@ -6,8 +6,9 @@ the paper protocol (every 5th test frame unlabeled, all test frames evaluated) a
 (sequence3), feature and photometric (from every DFNet seed of ``--dm-seeds`` and ``--clean-seeds``);
 with ``--extractor-arch``, paper-protocol feature DFNet_dm whose extractor G is another DFNet of that width
 (``extractor-sN``, trained like ``dfnet-sN``); with ``--photometric-weight``, paper-protocol DFNet_dm on L_dm
-plus that multiple of the RGB error (``dm-paper-combined``, the official code's ``combine_loss_w``);
-test-time refinement (feature and photometric) with ms per image.
+plus that multiple of the RGB error (``dm-paper-combined``, the official code's ``combine_loss_w``); with
+``--label-weight``, paper-protocol feature DFNet_dm plus that multiple of the pose loss on DFNet's labelled
+training frames (``dm-paper-labelled``); test-time refinement (feature and photometric) with ms per image.
 
 Every stage is a ``dfnet`` command run as a child process with one torch thread (``OMP_NUM_THREADS=1``);
 its CPU time (the child's user + system time) is recorded in ``WORK/<stage>/bench-stage.json``. A stage
@@ -253,15 +254,21 @@ COMBINED_MATCHING = "combined"
 """The DFNet_dm variant of ``--photometric-weight``: L_dm plus that multiple of the RGB error."""
 
 
+LABELLED_MATCHING = "labelled"
+"""The DFNet_dm variant of ``--label-weight``: L_dm plus that multiple of the pose loss on labelled frames."""
+
+
 def dm_matchings(a: argparse.Namespace, protocol: str) -> tuple[str, ...]:
     """The DFNet_dm variants of ``protocol``: feature and photometric matching, and for the paper protocol
-    :data:`EXTRACTOR_MATCHING` when ``--extractor-arch`` is given and :data:`COMBINED_MATCHING` when
-    ``--photometric-weight`` is."""
+    :data:`EXTRACTOR_MATCHING` when ``--extractor-arch`` is given, :data:`COMBINED_MATCHING` when
+    ``--photometric-weight`` is and :data:`LABELLED_MATCHING` when ``--label-weight`` is."""
     extra = []
     if protocol == "paper" and a.extractor_arch:
         extra.append(EXTRACTOR_MATCHING)
     if protocol == "paper" and a.photometric_weight:
         extra.append(COMBINED_MATCHING)
+    if protocol == "paper" and a.label_weight:
+        extra.append(LABELLED_MATCHING)
     return ("feature", "photometric", *extra)
 
 
@@ -271,6 +278,8 @@ def _matching_flags(a: argparse.Namespace, matching: str, seed: int) -> tuple[st
         return ("--matching", "feature", "--extractor", f"{a.work}/extractor-s{seed}")
     if matching == COMBINED_MATCHING:
         return ("--matching", "feature", "--photometric-weight", f"{a.photometric_weight:g}")
+    if matching == LABELLED_MATCHING:
+        return ("--matching", "feature", "--label-weight", f"{a.label_weight:g}")
     return ("--matching", matching)
 
 
@@ -698,8 +707,14 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         if a.photometric_weight
         else ""
     )
+    labelled = (
+        f"; `dm-paper-labelled`: L_dm plus {a.label_weight:g} x the pose loss on a labelled training frame per "
+        "unlabeled one (`--label-weight`)"
+        if a.label_weight
+        else ""
+    )
     dm = (
-        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}{scale}{combined}"
+        f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}{scale}{combined}{labelled}"
         if "dm-paper-feature" in cpu
         else ""
     )
@@ -1015,6 +1030,13 @@ def parser() -> argparse.ArgumentParser:
         default=0.0,
         help="also fine-tune paper-protocol DFNet_dm from each --dm-seeds seed with L_dm plus this multiple of "
         "the RGB error (dm-paper-combined; dfnet finetune --photometric-weight)",
+    )
+    ap.add_argument(
+        "--label-weight",
+        type=float,
+        default=0.0,
+        help="also fine-tune paper-protocol feature DFNet_dm from each --dm-seeds seed plus this multiple of the "
+        "pose loss on DFNet's labelled training frames (dm-paper-labelled; dfnet finetune --label-weight)",
     )
     ap.add_argument(
         "--paper-holdout-every",

@@ -271,12 +271,15 @@ def test_redkitchen_extractor_arch_trains_a_wider_dfnet_per_seed_and_fine_tunes_
     ]
 
 
-def test_redkitchen_photometric_weight_adds_a_combined_paper_protocol_dm_per_seed(tmp_path):
-    a = _redkitchen_args(tmp_path, "--seeds", "0", "1", "--dm-seeds", "0", "1", "--photometric-weight", "30")
+@pytest.mark.parametrize(
+    "flag, variant", [("--photometric-weight", "combined"), ("--label-weight", "labelled")], ids=["rgb", "labels"]
+)
+def test_redkitchen_loss_weight_adds_a_weighted_paper_protocol_dm_per_seed(tmp_path, flag, variant):
+    a = _redkitchen_args(tmp_path, "--seeds", "0", "1", "--dm-seeds", "0", "1", flag, "30")
     by_name = {st.name: st for st in redkitchen.stages(a)}
-    finetune = by_name["dm-paper-combined-s1"].commands[0]
+    finetune = by_name[f"dm-paper-{variant}-s1"].commands[0]
     assert finetune[1] == f"{tmp_path}/dfnet-s1" and finetune[finetune.index("--matching") + 1] == "feature"
-    assert finetune[finetune.index("--photometric-weight") + 1] == "30"
-    assert "refine-dm-paper-combined" in by_name and "dm-clean-combined" not in by_name
-    assert "--photometric-weight" not in by_name["dm-paper-feature-s1"].commands[0]
-    assert not any("combined" in st.name for st in redkitchen.stages(_redkitchen_args(tmp_path)))
+    assert finetune[finetune.index(flag) + 1] == "30"
+    assert f"refine-dm-paper-{variant}" in by_name and f"dm-clean-{variant}" not in by_name
+    assert flag not in by_name["dm-paper-feature-s1"].commands[0]
+    assert not any(variant in st.name for st in redkitchen.stages(_redkitchen_args(tmp_path)))

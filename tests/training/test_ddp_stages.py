@@ -79,17 +79,21 @@ def _chain(scene: Path, root: Path, two: bool) -> list[dict]:
 def _finetune(scene: Path, source: Path, root: Path) -> list[dict]:
     """DFNet_dm of the DFNet and NeRF-H runs in ``source``: 4 unlabeled frames, 1 held out, 3 trained at batch
     2, so each epoch ends with a 1-image batch that one rank computes alone (per-rank loss sums over the global
-    count, summed over ranks). Both process counts fine-tune the same runs, so only the fine-tuning differs."""
+    count, summed over ranks). Both process counts fine-tune the same runs, so only the fine-tuning differs.
+    ``dm-labelled`` adds the pose loss of labelled training frames (``label_weight``), drawn per image, which
+    each rank must pair with its own part of the batch."""
+    config = {"batch_size": 2, "epochs": 2, "lr": 1e-2, "checkpoint_seconds": 1e9}
     return [
         {
             "stage": "finetune",
             "scene": f"{scene}:unlabeled",
             "nerf": str(source / "nerf"),
             "dfnet": str(source / "dfnet"),
-            "out": str(root / "dm"),
+            "out": str(root / name),
             "sgd": True,
-            "config": {"batch_size": 2, "epochs": 2, "lr": 1e-2, "checkpoint_seconds": 1e9},
-        },
+            "config": {**config, **extra},
+        }
+        for name, extra in (("dm", {}), ("dm-labelled", {"label_weight": 1.0}))
     ]
 
 
@@ -126,16 +130,17 @@ def test_dfnet_two_processes_match_one(runs):
         assert diff < 1e-5
 
 
-def test_finetune_two_processes_match_one(runs):
+@pytest.mark.parametrize("name", ["dm", "dm-labelled"])
+def test_finetune_two_processes_match_one(runs, name):
     """Both process counts fine-tune the 1-process DFNet run; the fine-tuning *updates* (weights after minus
     before) are compared against how far fine-tuning moved the weights."""
-    one, two = (r / "dm" for r in runs)
+    one, two = (r / name for r in runs)
     m1, m2 = (json.loads((r / "metrics.json").read_text()) for r in (one, two))
     assert m1["steps"] == m2["steps"] == 4
     for a, b in zip(m1["history"], m2["history"], strict=True):
         assert a["step"] == b["step"] and a["holdout_loss"] == pytest.approx(b["holdout_loss"], rel=1e-4)
     before = [load_checkpoint(runs[0] / "dfnet" / "model.pt")["model"]] * 2
-    after = [load_checkpoint(r / "dm" / "checkpoint.pt")["model"] for r in runs]
+    after = [load_checkpoint(r / name / "checkpoint.pt")["model"] for r in runs]
     keys = [k for k in after[0] if after[0][k].is_floating_point()]
     update = [{k: (a[k] - b[k]).double() for k in keys} for a, b in zip(after, before, strict=True)]
     moved = max(float(update[0][k].abs().max()) for k in keys)

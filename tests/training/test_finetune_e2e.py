@@ -282,3 +282,35 @@ def test_photometric_weight_reaches_the_run_its_selection_and_its_refinement(run
             tmp_path / "p",
             dataclasses.replace(ft, matching="photometric", photometric_weight=1.0),
         )
+
+
+def test_label_weight_trains_on_the_frames_the_dfnet_run_trained_on(runs, tmp_path, monkeypatch, capsys):
+    """``--label-weight``: each step also draws one labelled frame per unlabeled image from the DFNet run's
+    ``split.json`` 'train' list (its validation frames never), the weight is recorded and fixed on resume, and a
+    DFNet run without its split is refused naming the file."""
+    import dfnet.training.finetune as ft_module
+
+    data, dfnet_run, nerf_run = runs
+    out = tmp_path / "labelled"
+    cli = [str(dfnet_run), "--nerf", str(nerf_run), "--unlabeled", str(data), "--out", str(out), "--preset", "quick"]
+    assert main(["finetune", *cli, "--epochs", "1", "--label-weight", "5", "--no-progress"]) != 0
+    assert f"{dfnet_run / 'split.json'}: expected the DFNet run's split" in capsys.readouterr().err
+    names = [f"seq-01/frame-{i:06d}.color.png" for i in range(5)]
+    (dfnet_run / "split.json").write_text(json.dumps({"rule": "files", "train": names[:4], "val": names[4:]}))
+    seen: list[list[str]] = []
+    step = ft_module.finetune_step
+
+    def spy(*args, **kwargs):
+        lab = kwargs.get("labelled", args[-1])
+        seen.append([lab.frames.names[i] for i in lab.idx.tolist()])
+        return step(*args, **kwargs)
+
+    monkeypatch.setattr(ft_module, "finetune_step", spy)
+    assert main(["finetune", *cli, "--epochs", "1", "--label-weight", "5", "--force", "--no-progress"]) == 0
+    assert seen and all(len(s) == 1 for s in seen)  # batch 1: one labelled frame per step
+    assert {n for s in seen for n in s} <= set(names[:4])
+    assert load_run(out).config["label_weight"] == 5.0
+    assert main(["finetune", *cli, "--epochs", "2", "--label-weight", "1", "--resume", "--no-progress"]) != 0
+    assert "cannot resume with changed options ['label_weight']" in capsys.readouterr().err
+    assert main(["finetune", *cli, "--epochs", "1", "--label-weight", "-1", "--force", "--no-progress"]) != 0
+    assert "label_weight weighs the pose loss of labelled frames, >= 0" in capsys.readouterr().err

@@ -5,8 +5,9 @@ import pytest
 import torch
 
 from dfnet.data.frames import Frames
+from dfnet.geometry import pose12_from_matrix
 from dfnet.models.dfnet import DFNetArch, build_dfnet
-from dfnet.training.finetune import finetune_step, freeze, freeze_batchnorm
+from dfnet.training.finetune import LabelledBatch, batch_loss, finetune_step, freeze, freeze_batchnorm
 from dfnet.training.finetune_config import FinetuneConfig, matching_config
 from dfnet.training.unlabeled import holdout_positions, parse_data_split
 from tests.training.dm_fakes import PlaneRenderer, look_down
@@ -68,6 +69,25 @@ def test_one_step_changes_only_the_regressor_and_keeps_bn_frozen(matching):
     # the frozen extractor is untouched and holds no gradients
     assert all(torch.equal(ext_before[k], v) for k, v in extractor.state_dict().items())
     assert all(p.grad is None for p in extractor.parameters())
+
+
+def test_labelled_frames_add_their_weight_times_the_pose_error_of_each_image():
+    """``label_weight``: the i-th unlabeled image's loss gains weight x the 12-D pose MSE of the labelled frame
+    drawn for it, and nothing else changes (the matching part is the same number)."""
+    frames, labelled = _frames(2), _frames(3)
+    model = _tiny_dfnet().eval()
+    extractor = copy.deepcopy(model)
+    mc = matching_config(FinetuneConfig(render_scale=0.5))
+    idx, draw = torch.tensor([1, 0]), torch.tensor([2, 2])
+    with torch.no_grad():
+        plain = batch_loss(model, extractor, PlaneRenderer(), frames, idx, mc)
+        both = batch_loss(model, extractor, PlaneRenderer(), frames, idx, mc, LabelledBatch(labelled, draw, 4.0))
+        err = model.predict_pose(labelled.images[2:3]) - pose12_from_matrix(labelled.world_from_cam_apr[2:3])
+    assert both.shape == plain.shape == (2,)
+    torch.testing.assert_close(both - plain, 4.0 * err.square().mean().expand(2))
+    assert float(err.square().mean()) > 1e-4  # the tiny DFNet is not at the labels, so the term is not empty
+    halves = [LabelledBatch(labelled, torch.tensor([0, 1, 2]), 1.0).part(i, 2).idx.tolist() for i in range(2)]
+    assert halves == [[0, 1], [2]]  # each rank's draws are the ones of its part of the batch
 
 
 def test_unlabeled_helpers():

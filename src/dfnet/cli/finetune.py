@@ -41,6 +41,11 @@ class FinetuneOptions:
     photometric_weight: float | None = arg(
         None, help="feature matching plus this multiple of the RGB error (official combine_loss_w; paper: 0)"
     )
+    label_weight: float | None = arg(
+        None,
+        help="plus this multiple of the pose loss on the DFNet run's labelled training frames, one per "
+        "unlabeled image (paper: 0)",
+    )
     render_scale: float | None = arg(
         None, help="render size as a fraction of the input size per side (default: the DFNet run's own)"
     )
@@ -90,6 +95,7 @@ def run_finetune(o: FinetuneOptions) -> int:
         "cosine",
         "levels",
         "photometric_weight",
+        "label_weight",
         "render_scale",
         "protocol",
         "split_rule",

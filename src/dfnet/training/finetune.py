@@ -6,7 +6,8 @@ bicubically, and minimise L_dm between the features ``G(I)`` and ``G(render)``. 
 batch 1 as the paper; BatchNorm frozen: its affine weights do not train and its modules stay in eval
 mode); NeRF-H and G (a frozen copy of the DFNet run's model, or of another DFNet run's: ``extractor``)
 stay fixed. Gradients reach F through G,
-the renderer and the SVD.
+the renderer and the SVD. ``label_weight`` > 0 (not in the paper) adds that multiple of DFNet's pose loss on
+one labelled frame of the DFNet run's own training set per unlabeled image, which keeps F on what it learnt.
 
 Protocols (recorded in config.json and every output):
 
@@ -27,6 +28,7 @@ import dataclasses
 import logging
 import math
 import shutil
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +41,7 @@ from dfnet.checkpoint import load_checkpoint, save_checkpoint
 from dfnet.data.frames import Frames
 from dfnet.data.normalization import Normalization
 from dfnet.errors import ConfigError, TrainingDiverged
-from dfnet.geometry import matrix_from_pose12
+from dfnet.geometry import matrix_from_pose12, pose12_from_matrix
 from dfnet.localization.matching import (
     MatchingConfig,
     check_photometric_weight,
@@ -53,7 +55,7 @@ from dfnet.schedules import half_cosine, set_lr
 from dfnet.training.distributed import DistContext, all_reduce_sum, barrier, init_distributed
 from dfnet.training.finetune_config import PRESETS, FinetuneConfig, matching_config, resume_changes
 from dfnet.training.loop import Budget, Loop, start_run
-from dfnet.training.unlabeled import UnlabeledSet, resolve_unlabeled
+from dfnet.training.unlabeled import UnlabeledSet, labelled_frames, resolve_unlabeled
 
 log = logging.getLogger(__name__)
 
@@ -88,26 +90,54 @@ def predicted_pose(model, images: Tensor) -> Tensor:
     return orthonormal_pose(matrix_from_pose12(pred))
 
 
-def batch_loss(model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig) -> Tensor:
-    """Per-image matching loss of F's predictions on frames ``idx``. -> (b,)."""
+@dataclass(frozen=True)
+class LabelledBatch:
+    """Labelled frames drawn for one step (``label_weight``): frame ``idx[i]`` of ``frames`` goes with the
+    i-th unlabeled image of the batch."""
+
+    frames: Frames
+    idx: Tensor
+    weight: float
+
+    def part(self, i: int, n: int) -> LabelledBatch:
+        """The draws that go with the ``i``-th of ``n`` parts of the unlabeled batch (``torch.tensor_split``)."""
+        return dataclasses.replace(self, idx=torch.tensor_split(self.idx, n)[i])
+
+
+def batch_loss(
+    model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig, labelled: LabelledBatch | None = None
+) -> Tensor:
+    """Per-image matching loss of F's predictions on frames ``idx``, plus ``labelled.weight`` times the pose
+    loss of the labelled frame drawn for each. -> (b,)."""
     images = frames.images[idx]
     pose = predicted_pose(model, images)
     rendered = render_for_matching(
         renderer.render, pose, frames.intrinsics[idx], frames.hw, frames.histograms[idx], mc.render_scale, mc.clamp
     )
-    return matching_loss(extractor, images, rendered, mc)
+    loss = matching_loss(extractor, images, rendered, mc)
+    if labelled is not None:
+        pred = model.predict_pose(labelled.frames.images[labelled.idx])
+        target = pose12_from_matrix(labelled.frames.world_from_cam_apr[labelled.idx])
+        loss = loss + labelled.weight * (pred - target).square().mean(dim=1)  # per image, DFNet's MSE
+    return loss
 
 
 def _distributed_loss_and_grads(
-    model, extractor, renderer, frames: Frames, idx: Tensor, mc: MatchingConfig, params: list[Tensor], ctx: DistContext
+    loss_of: Callable[[Tensor, LabelledBatch | None], Tensor],
+    idx: Tensor,
+    labelled: LabelledBatch | None,
+    params: list[Tensor],
+    ctx: DistContext,
 ) -> tuple[Tensor, list[Tensor | None]]:
-    """The global batch's mean loss and its gradients, this rank computing its (possibly uneven or empty)
-    part of ``idx``: per-rank sums over the global count, summed over ranks."""
+    """The global batch's mean loss and its gradients, this rank computing ``loss_of`` (per-image losses) on
+    its (possibly uneven or empty) part of ``idx`` and of the labelled draws: per-rank sums over the global
+    count, summed over ranks."""
     part = torch.tensor_split(idx, ctx.world_size)[ctx.rank]
+    mine = None if labelled is None else labelled.part(ctx.rank, ctx.world_size)
     raw: list[Tensor | None] = [None] * len(params)
     loss = torch.zeros((), device=idx.device)
     if len(part):
-        loss = batch_loss(model, extractor, renderer, frames, part, mc).sum() / len(idx)
+        loss = loss_of(part, mine).sum() / len(idx)
         raw = list(torch.autograd.grad(loss, params, allow_unused=True))
     used = torch.tensor([float(g is not None) for g in raw], device=idx.device)
     grads = [torch.zeros_like(p) if g is None else g for p, g in zip(params, raw, strict=True)]
@@ -129,17 +159,23 @@ def finetune_step(
     opt: torch.optim.Optimizer,
     params: list[Tensor],
     ctx: DistContext | None = None,
+    labelled: LabelledBatch | None = None,
 ) -> float | None:
-    """One Adam step of F on the mean matching loss of frames ``idx``; None (no step) when non-finite.
+    """One Adam step of F on the mean matching loss of frames ``idx`` (plus the pose loss of ``labelled``);
+    None (no step) when non-finite.
 
     Gradients are taken for ``params`` only, so neither the renderer nor the extractor accumulates any.
     Distributed (``ctx``): ``idx`` is the global batch; each rank renders its part and the gradient sums
     are reduced, so every rank takes the same step (or skips it).
     """
+
+    def loss_of(i: Tensor, lab: LabelledBatch | None) -> Tensor:
+        return batch_loss(model, extractor, renderer, frames, i, mc, lab)
+
     if ctx is not None and ctx.enabled:
-        loss, grads = _distributed_loss_and_grads(model, extractor, renderer, frames, idx, mc, params, ctx)
+        loss, grads = _distributed_loss_and_grads(loss_of, idx, labelled, params, ctx)
     else:
-        loss = batch_loss(model, extractor, renderer, frames, idx, mc).mean()
+        loss = loss_of(idx, labelled).mean()
         grads = torch.autograd.grad(loss, params, allow_unused=True)
     if not torch.isfinite(loss) or any(g is not None and not torch.isfinite(g).all() for g in grads):
         return None
@@ -210,6 +246,8 @@ class Finetuning:
     frames: Frames
     holdout: Frames
     unlabeled: UnlabeledSet
+    labelled: Frames | None = None
+    """The DFNet run's labelled training frames (``label_weight`` > 0 only)."""
     state: FinetuneState = field(default_factory=FinetuneState)
 
 
@@ -283,6 +321,12 @@ def _setup(
 
     renderer = load_nerf(nerf_run, ctx.device)
     freeze(renderer)
+    labelled = None
+    if config.label_weight:
+        root = src
+        while isinstance(root, FinetuneRun):
+            root = root.source
+        labelled = labelled_frames(root.path, root.data, norm, src.input_hw).to(ctx.device)
     extractor, model, params = trainable_models(src.path, config, ctx.device, extractor_run)
     opt = torch.optim.Adam(params, lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
@@ -300,6 +344,7 @@ def _setup(
         data.train.to(ctx.device),
         data.holdout.to(ctx.device),
         data,
+        labelled,
     )
 
 
@@ -397,7 +442,11 @@ def _train_step(t: Finetuning, loop: Loop, idx: Tensor) -> bool:
     if t.config.lr_schedule == "cosine":
         done = st.epoch + (st.pos - t.config.batch_size) / len(t.frames)  # where this batch starts
         set_lr(t.opt, t.config.lr * half_cosine(loop.spent(st.step, done)))
-    loss = finetune_step(t.model, t.extractor, t.renderer, t.frames, idx, t.mc, t.opt, t.params, t.ctx)
+    labelled = None
+    if t.labelled is not None:  # drawn from the saved generator, so a resumed run draws the same frames
+        draw = torch.randint(len(t.labelled), (len(idx),), generator=t.gen).to(t.ctx.device)
+        labelled = LabelledBatch(t.labelled, draw, t.config.label_weight)
+    loss = finetune_step(t.model, t.extractor, t.renderer, t.frames, idx, t.mc, t.opt, t.params, t.ctx, labelled)
     st.elapsed = loop.tick(st.step, st.epoch + st.pos / len(t.frames))
     if loss is None:
         log.warning("step %d: non-finite loss or gradient, step skipped", st.step)
@@ -442,6 +491,8 @@ def finetune(
         raise ConfigError("batch_size must be >= 1 and holdout_every 0 (nothing held out) or >= 2")
     check_render_scale(config.render_scale)
     check_photometric_weight(config.photometric_weight, config.matching)
+    if config.label_weight < 0:
+        raise ConfigError(f"label_weight weighs the pose loss of labelled frames, >= 0: {config.label_weight}")
     budget = Budget(epochs=config.epochs, minutes=config.minutes, clock=config.budget_clock)
     ctx = init_distributed(str(device) if device is not None else None)
     src, config = _source_run(Path(dfnet_run), config)
@@ -502,6 +553,7 @@ __all__ = [
     "PRESETS",
     "FinetuneConfig",
     "FinetuneState",
+    "LabelledBatch",
     "batch_loss",
     "finetune",
     "finetune_step",

@@ -32,6 +32,9 @@ class FinetuneConfig(Config):
     photometric_weight: float = 0.0
     """Feature matching only: L_dm plus this multiple of the RGB error (the official code's ``combine_loss_w``
     middle weight; the paper's DFNet_dm: 0)."""
+    label_weight: float = 0.0
+    """Plus this multiple of the pose loss (DFNet's MSE on the 12-D pose) on labelled frames that the DFNet run
+    trained on (its ``split.json``), one drawn per unlabeled image (the paper's DFNet_dm: 0, unlabeled only)."""
     render_scale: float | None = None
     """Render size as a fraction of the input size per side, upsampled bicubically (paper: 1/4);
     None: the DFNet run's own ``render_hw`` / ``input_hw``."""
@@ -92,6 +95,7 @@ RESUME_FIXED = (
     "cosine",
     "levels",
     "photometric_weight",
+    "label_weight",
     "render_scale",
     "protocol",
     "paper_skip",

@@ -4,10 +4,12 @@
 to ``test`` and is subsampled every ``skip``-th frame of each sequence (5 for 7-Scenes-style scenes, 2
 for Cambridge, as the paper). ``clean``: the split defaults to ``unlabeled`` and may not be ``test``.
 Poses of these frames are loaded (the data layer always does) but never used for training or selection.
+``labelled_frames`` are the DFNet run's own training frames, with their labels (``--label-weight``).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -146,3 +148,22 @@ def resolve_unlabeled(
         skip=skip,
         holdout_trained=not holdout_every,
     )
+
+
+def labelled_frames(dfnet_run: Path, data: Path, normalization: Normalization, hw: tuple[int, int]) -> Frames:
+    """The frames DFNet run ``dfnet_run`` trained on (the 'train' list of its ``split.json``, under its split
+    rule), with their labels, decoded at ``hw``. Its validation frames are left out."""
+    from dfnet.data.loading import load_scene
+
+    file = Path(dfnet_run) / "split.json"
+    try:
+        saved = json.loads(file.read_text())
+        rule, names = saved["rule"], set(saved["train"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ConfigError(f"{file}: expected the DFNet run's split, a JSON object with 'rule' and 'train' ({e})") from e
+    scene = apply_split_rule(load_scene(data, normalization=normalization), rule or "files")
+    indices = np.asarray([i for i in scene.split("train") if scene.names[i] in names], dtype=np.int64)
+    if len(indices) != len(names) or not len(indices):
+        found = f"the train split holds {len(indices)} of them"
+        raise DataError(data, f"{file} lists {len(names)} training frames; {found}")
+    return split_frames(scene, indices, "dm-labelled", hw)
