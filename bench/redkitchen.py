@@ -487,8 +487,9 @@ def collect(work: Path, a: argparse.Namespace) -> dict:
                 res["poses"][name]["train"] = json.loads((work / name / "metrics.json").read_text())
             if name.startswith("dm-"):
                 res["poses"][name]["finetune"] = json.loads((work / name / "metrics.json").read_text())
-    for p in sorted(work.glob("refine-*/refine.json")):
-        res["refine"][p.parent.name[len("refine-") :]] = json.loads(p.read_text())
+    for st in stages(a):  # only this invocation's runs, not every refinement the work folder holds
+        if st.name.startswith("refine-") and (p := work / st.name / "refine.json").exists():
+            res["refine"][st.name[len("refine-") :]] = json.loads(p.read_text())
     for p in sorted(work.glob("optimum-*/optimum.json")):
         res.setdefault("optimum", {})[p.parent.name[len("optimum-") :]] = json.loads(p.read_text())
     for p in sorted(work.glob("curves-*/curves.json")):
