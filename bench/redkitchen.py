@@ -7,8 +7,9 @@ the paper protocol (every 5th test frame unlabeled, all test frames evaluated) a
 with ``--extractor-arch``, paper-protocol feature DFNet_dm whose extractor G is another DFNet of that width
 (``extractor-sN``, trained like ``dfnet-sN``); with ``--photometric-weight``, paper-protocol DFNet_dm on L_dm
 plus that multiple of the RGB error (``dm-paper-combined``, the official code's ``combine_loss_w``); with
-``--label-weight``, paper-protocol feature DFNet_dm plus that multiple of the pose loss on DFNet's labelled
-training frames (``dm-paper-labelled``); test-time refinement (feature and photometric) with ms per image.
+``--label-weight``, paper-protocol DFNet_dm plus that multiple of the pose loss on DFNet's labelled training
+frames (``dm-paper-labelled`` with features, ``dm-paper-photometric-labelled`` with colours); test-time
+refinement (feature and photometric) with ms per image.
 
 Every stage is a ``dfnet`` command run as a child process with one torch thread (``OMP_NUM_THREADS=1``);
 its CPU time (the child's user + system time) is recorded in ``WORK/<stage>/bench-stage.json``. A stage
@@ -257,18 +258,22 @@ COMBINED_MATCHING = "combined"
 LABELLED_MATCHING = "labelled"
 """The DFNet_dm variant of ``--label-weight``: L_dm plus that multiple of the pose loss on labelled frames."""
 
+PHOTOMETRIC_LABELLED_MATCHING = "photometric-labelled"
+"""Its photometric twin: the RGB error plus that multiple of the pose loss on labelled frames."""
+
 
 def dm_matchings(a: argparse.Namespace, protocol: str) -> tuple[str, ...]:
     """The DFNet_dm variants of ``protocol``: feature and photometric matching, and for the paper protocol
     :data:`EXTRACTOR_MATCHING` when ``--extractor-arch`` is given, :data:`COMBINED_MATCHING` when
-    ``--photometric-weight`` is and :data:`LABELLED_MATCHING` when ``--label-weight`` is."""
+    ``--photometric-weight`` is, and :data:`LABELLED_MATCHING` and :data:`PHOTOMETRIC_LABELLED_MATCHING` when
+    ``--label-weight`` is."""
     extra = []
     if protocol == "paper" and a.extractor_arch:
         extra.append(EXTRACTOR_MATCHING)
     if protocol == "paper" and a.photometric_weight:
         extra.append(COMBINED_MATCHING)
     if protocol == "paper" and a.label_weight:
-        extra.append(LABELLED_MATCHING)
+        extra += [LABELLED_MATCHING, PHOTOMETRIC_LABELLED_MATCHING]
     return ("feature", "photometric", *extra)
 
 
@@ -278,8 +283,9 @@ def _matching_flags(a: argparse.Namespace, matching: str, seed: int) -> tuple[st
         return ("--matching", "feature", "--extractor", f"{a.work}/extractor-s{seed}")
     if matching == COMBINED_MATCHING:
         return ("--matching", "feature", "--photometric-weight", f"{a.photometric_weight:g}")
-    if matching == LABELLED_MATCHING:
-        return ("--matching", "feature", "--label-weight", f"{a.label_weight:g}")
+    if matching in (LABELLED_MATCHING, PHOTOMETRIC_LABELLED_MATCHING):
+        kind = "feature" if matching == LABELLED_MATCHING else "photometric"
+        return ("--matching", kind, "--label-weight", f"{a.label_weight:g}")
     return ("--matching", matching)
 
 
@@ -709,8 +715,8 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
         else ""
     )
     labelled = (
-        f"; `dm-paper-labelled`: L_dm plus {a.label_weight:g} x the pose loss on a labelled training frame per "
-        "unlabeled one (`--label-weight`)"
+        f"; `dm-paper-labelled` (`dm-paper-photometric-labelled`): L_dm (the RGB error) plus {a.label_weight:g} x "
+        "the pose loss on a labelled training frame per unlabeled one (`--label-weight`)"
         if a.label_weight
         else ""
     )
@@ -1036,8 +1042,9 @@ def parser() -> argparse.ArgumentParser:
         "--label-weight",
         type=float,
         default=0.0,
-        help="also fine-tune paper-protocol feature DFNet_dm from each --dm-seeds seed plus this multiple of the "
-        "pose loss on DFNet's labelled training frames (dm-paper-labelled; dfnet finetune --label-weight)",
+        help="also fine-tune paper-protocol DFNet_dm from each --dm-seeds seed plus this multiple of the pose loss "
+        "on DFNet's labelled training frames (dm-paper-labelled, dm-paper-photometric-labelled; dfnet finetune "
+        "--label-weight)",
     )
     ap.add_argument(
         "--paper-holdout-every",

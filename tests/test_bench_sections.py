@@ -283,3 +283,6 @@ def test_redkitchen_loss_weight_adds_a_weighted_paper_protocol_dm_per_seed(tmp_p
     assert f"refine-dm-paper-{variant}" in by_name and f"dm-clean-{variant}" not in by_name
     assert flag not in by_name["dm-paper-feature-s1"].commands[0]
     assert not any(variant in st.name for st in redkitchen.stages(_redkitchen_args(tmp_path)))
+    if variant == "labelled":  # the photometric twin rides along
+        twin = by_name["dm-paper-photometric-labelled-s1"].commands[0]
+        assert twin[twin.index("--matching") + 1] == "photometric" and twin[twin.index(flag) + 1] == "30"
