@@ -722,7 +722,7 @@ def markdown(res: dict, a: argparse.Namespace, command: str) -> str:
     )
     dm = (
         f"; DFNet_dm: {a.finetune_minutes} CPU-min from `dfnet-s{a.seeds[0]}`{more}{held}{scale}{combined}{labelled}"
-        if "dm-paper-feature" in cpu
+        if any(n.startswith("dm-paper-") for n in cpu)
         else ""
     )
     lines += [
