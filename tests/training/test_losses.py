@@ -25,6 +25,8 @@ def test_pose_loss_mse_and_l1():
     target[1, 0] = -1.0  # R00 of item 1
     assert pose_loss(pred, target).item() == pytest.approx((4 + 1) / 24)
     assert pose_loss(pred, target, "l1").item() == pytest.approx((2 + 1) / 24)
+    assert pose_loss(pred, target, per_image=True).tolist() == pytest.approx([4 / 12, 1 / 12])
+    assert pose_loss(pred, target, "l1", per_image=True).tolist() == pytest.approx([2 / 12, 1 / 12])
     with pytest.raises(ValueError):
         pose_loss(pred, target[:, :6])
 

@@ -55,6 +55,7 @@ from dfnet.schedules import half_cosine, set_lr
 from dfnet.training.distributed import DistContext, all_reduce_sum, barrier, init_distributed
 from dfnet.training.finetune_config import PRESETS, FinetuneConfig, matching_config, resume_changes
 from dfnet.training.loop import Budget, Loop, start_run
+from dfnet.training.losses import pose_loss
 from dfnet.training.unlabeled import UnlabeledSet, labelled_frames, resolve_unlabeled
 
 log = logging.getLogger(__name__)
@@ -118,7 +119,7 @@ def batch_loss(
     if labelled is not None:
         pred = model.predict_pose(labelled.frames.images[labelled.idx])
         target = pose12_from_matrix(labelled.frames.world_from_cam_apr[labelled.idx])
-        loss = loss + labelled.weight * (pred - target).square().mean(dim=1)  # per image, DFNet's MSE
+        loss = loss + labelled.weight * pose_loss(pred, target, "mse", per_image=True)
     return loss
 
 

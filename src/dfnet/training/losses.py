@@ -34,18 +34,18 @@ TripletMode = Literal["mining", "plain", "mse", "none"]
 TripletDistance = Literal["paper", "official"]
 
 
-def pose_loss(pred: Tensor, target: Tensor, kind: PoseLossKind = "mse") -> Tensor:
-    """Loss on the raw 12-D pose: MSE (mean over every entry, as the official code) or L1 (mean |.|).
+def pose_loss(pred: Tensor, target: Tensor, kind: PoseLossKind = "mse", per_image: bool = False) -> Tensor:
+    """Loss on the raw 12-D pose: MSE (mean over every entry, as the official code) or L1 (mean |.|);
+    ``per_image``: the mean over each image's 12 entries instead (their mean is the batch's loss).
 
-    Shape: (B, 12), (B, 12) -> scalar.
+    Shape: (B, 12), (B, 12) -> scalar, or (B,) when ``per_image``.
     """
     if pred.shape != target.shape:
         raise ValueError(f"pose shapes differ: {tuple(pred.shape)} vs {tuple(target.shape)}")
-    if kind == "mse":
-        return F.mse_loss(pred, target)
-    if kind == "l1":
-        return F.l1_loss(pred, target)
-    raise ValueError(f"unknown pose loss {kind!r}")
+    fn = {"mse": F.mse_loss, "l1": F.l1_loss}.get(kind)
+    if fn is None:
+        raise ValueError(f"unknown pose loss {kind!r}")
+    return fn(pred, target, reduction="none").mean(dim=1) if per_image else fn(pred, target)
 
 
 def stack_levels(features: Sequence[Tensor] | Tensor) -> Tensor:
