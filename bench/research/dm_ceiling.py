@@ -42,8 +42,9 @@ from dfnet.geometry import error_medians, pose12_from_matrix, pose_errors
 from dfnet.localization.localize import RunLocalizer
 from dfnet.localization.refine import refine_config_for_run
 from dfnet.models.dfnet import load_dfnet
-from dfnet.training.finetune import batch_loss, finetune_step, freeze_batchnorm, predicted_pose, trainable_models
+from dfnet.training.finetune import trainable_models
 from dfnet.training.finetune_config import FinetuneConfig, matching_config
+from dfnet.training.finetune_step import batch_loss, finetune_step, freeze_batchnorm, predicted_pose
 
 
 def medians(pred: torch.Tensor, gt: torch.Tensor) -> list[float]:

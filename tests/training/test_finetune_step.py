@@ -7,8 +7,8 @@ import torch
 from dfnet.data.frames import Frames
 from dfnet.geometry import pose12_from_matrix
 from dfnet.models.dfnet import DFNetArch, build_dfnet
-from dfnet.training.finetune import LabelledBatch, batch_loss, finetune_step, freeze, freeze_batchnorm
 from dfnet.training.finetune_config import FinetuneConfig, matching_config
+from dfnet.training.finetune_step import LabelledBatch, batch_loss, finetune_step, freeze, freeze_batchnorm
 from dfnet.training.unlabeled import holdout_positions, parse_data_split
 from tests.training.dm_fakes import PlaneRenderer, look_down
 
