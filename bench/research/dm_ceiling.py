@@ -195,6 +195,10 @@ VARIANTS = {
     "dm-ceiling": "route walk",
     "dm-ceiling-unl-test": "unlabeled on the test walk",
     "dm-ceiling-demo": "the demo's DFNet",
+    "dm-ceiling-redkitchen": "redkitchen s0, lr 1e-4",
+    "dm-ceiling-redkitchen-lr1e-5": "redkitchen s0",
+    "dm-ceiling-redkitchen-s1-lr1e-5": "redkitchen s1",
+    "dm-ceiling-redkitchen-s2-lr1e-5": "redkitchen s2",
 }
 """The saved variants (``--section`` of each run, so docs/bench-SECTION.json) and their column headings in
 the ``dm-ceiling`` section, in column order; another saved docs/bench-dm-ceiling-*.json gets a column after
